@@ -1,17 +1,20 @@
 """The measured figures of README_reference.md on the CI-sized case of the reference tests.
 
-CI case (as tests/reference_support.py): X2000 bogie at 200 km/h, 30 bays, stiff subsoil with
-the soil cut-off 250 Hz of the track tests' CI model, default modal cut-off 2000 Hz, leading
-wheel from 5.9023 m, 0.15 s, lead-in 0.03 s, probes at sleeper 15. Prints, as Markdown tables:
+CI case (as tests/reference_support.py): X2000 bogie at 200 km/h, 30 bays, stiff subsoil,
+default modal settings (cut-off 2000 Hz, soil cut-off 100 Hz with the shifted soil vectors),
+leading wheel from 5.9023 m, 0.15 s, lead-in 0.03 s, probes at sleeper 15. Prints, as Markdown
+tables:
 
 1. co-simulation (communication step 1e-4 s) vs monolithic modal, with and without the
-   default irregularity: relative differences of the comparison quantities;
+   default irregularity, and on a rigid base: relative differences of the comparison
+   quantities;
 2. co-simulation step study (2e-4, 1e-4, 5e-5 s): errors of the signals and fitted orders;
 3. monolithic max_step study (errors against max_step / 8) and its order;
 4. monolithic modal vs unreduced (Newmark 1e-5 and 5e-6 s);
 5. modal truncation vs cut-off on a rigid base (500 ... 4000 Hz): signal errors and peaks;
-6. the soil cut-off's effect (100 Hz default, 250 Hz, 400 Hz) on the stiff CI case against
-   the unreduced solution.
+6. the soil reduction's effect on the stiff CI case against the unreduced solution: the
+   default, the former default (soil cut-off 100 Hz, one block of inertia-relief vectors, no
+   shifted vectors) and soil cut-offs 250 and 400 Hz with the default shifts.
 
     python benchmarks/bench_reference_accuracy.py [--work-dir DIR] [--skip-soil]
 
@@ -88,7 +91,7 @@ def main() -> None:
     cache = work / "modal"
     fmus = {name: build_project_fmu(name, work) for name in ("vehicle", "track_ground")}
 
-    def case_file(step=1e-4, irregularity="default", subsoil="stiff", soil_cutoff=250.0,
+    def case_file(step=1e-4, irregularity="default", subsoil="stiff", soil_cutoff=100.0,
                   interval=None) -> Path:
         path = work / f"{subsoil}_{irregularity}_{step:g}_{soil_cutoff:g}_{interval or 0:g}.toml"
         path.write_text(CASE.format(step=step, vehicle=fmus["vehicle"].as_posix(),
@@ -113,18 +116,20 @@ def main() -> None:
     print("| irregularity | " + " | ".join(QUANTITIES) + " |")
     print("|---|" + "---|" * len(QUANTITIES))
     references = {}
-    for irregularity in ("default", "none"):
-        path = case_file(irregularity=irregularity)
+    passes = []
+    for irregularity, subsoil in (("default", "stiff"), ("none", "stiff"),
+                                  ("default", "rigid")):
+        path = case_file(irregularity=irregularity, subsoil=subsoil)
         a, b = cosim(path), mono(path)
-        references[irregularity] = (path, b)
+        references[irregularity, subsoil] = (path, b)
         d = relative_differences(summary(a, lead_in=LEAD_IN), summary(b, lead_in=LEAD_IN))
-        print(_row(irregularity, d, QUANTITIES))
-        print(f"\n(mean passes per step {a.mean_iterations:.2f}, rejected steps "
-              f"{a.rejections})\n" if irregularity == "none" else "", end="")
+        print(_row(f"{irregularity}, {subsoil}", d, QUANTITIES))
+        passes.append(f"{a.mean_iterations:.2f} ({a.rejections} rejected)")
+    print("\n(mean passes per step: " + ", ".join(passes) + ")\n")
 
     print("\n## 2. Co-simulation step study (default irregularity; errors on the 0.2 ms "
           "grid)\n")
-    path, reference = references["default"]
+    path, reference = references["default", "stiff"]
     steps = [2e-4, 1e-4, 5e-5]
     runs = {h: cosim(case_file(step=h, interval=2e-4 if h == 2e-4 else None)) for h in steps}
     print("| signal | " + " | ".join(f"{h:g} s" for h in steps) + " | fitted order |")
@@ -191,18 +196,26 @@ def main() -> None:
     if args.skip_soil:
         return
     print("\n## 6. Soil cut-off (stiff CI case, default irregularity) vs unreduced 5e-6 s\n")
-    print("| soil cut-off Hz | modes | " + " | ".join(QUANTITIES) + " | force signal | "
+    print("| soil reduction | modes | " + " | ".join(QUANTITIES) + " | force signal | "
           "sleeper a signal |")
     print("|---|---|" + "---|" * (len(QUANTITIES) + 2))
     truth = fulls[5e-6]
-    for soil_cutoff in (100.0, 250.0, 400.0):
+    former = ModalParameters(soil_shifts=(), soil_krylov_order=1)
+    for label, soil_cutoff, modal in (("default (100 Hz + shifts)", 100.0, None),
+                                      ("former default (100 Hz + 1 Krylov block)", 100.0,
+                                       former),
+                                      ("250 Hz + shifts", 250.0, None),
+                                      ("400 Hz + shifts", 400.0, None)):
         p = case_file(soil_cutoff=soil_cutoff)
-        run = mono(p)
+        case = load_reference_case(p)
+        if modal is not None:
+            case = replace(case, modal=modal)
+        run = solve_monolithic(case, MonolithicSettings(max_step=5e-5), write_mat=False)
         from railcosim.reference.monolithic import load_model
 
-        modes = load_model(load_reference_case(p)).n_modes
+        modes = load_model(case).n_modes
         d = relative_differences(summary(run, lead_in=LEAD_IN), summary(truth, lead_in=LEAD_IN))
-        print(f"| {soil_cutoff:g} | {modes} | " + " | ".join(f"{d[q]:+.2e}" for q in QUANTITIES)
+        print(f"| {label} | {modes} | " + " | ".join(f"{d[q]:+.2e}" for q in QUANTITIES)
               + f" | {series_error(run, truth, SIGNALS[0], LEAD_IN):.2e} | "
               f"{series_error(run, truth, SIGNALS[3], LEAD_IN):.2e} |")
 

@@ -89,10 +89,9 @@ def ci_track(track_cache_root: Path):
     """The CI-sized tracks of the track tests: ``get(subsoil)`` -> (FMU parameter values,
     TrackParameters, assembled TrackSystem, ModalModel), each reduced once per session.
 
-    30 bays (19.5 m; the paper has 100) with probes at sleeper 15 in the middle. 'stiff' keeps
-    the soil modes below 250 Hz instead of the default 100 Hz: the default's soil cut-off
-    leaves receptance errors of up to ~30 % in the 100-400 Hz band (measured at 200 Hz:
-    28 %, at 100 Hz: 7.6 %), at 250 Hz it is 0.003 % at 200 Hz; see test_track_dynamics.
+    30 bays (19.5 m; the paper has 100) with probes at sleeper 15 in the middle, default modal
+    settings (soil cut-off 100 Hz with the shifted soil vectors: receptance within 0.94 % of
+    the unreduced one up to 1 kHz; see test_track_modal).
     """
     from fmus.track_ground import assemble
     from fmus.track_ground.fmu_core import load_modal_model, model_parameters
@@ -104,8 +103,6 @@ def ci_track(track_cache_root: Path):
         if subsoil not in memo:
             values = {"subsoil": subsoil, "bays": 30, "probe_sleeper": 15, "probe_rail_x": 9.75,
                       "probe_soil_x": 9.5, "cache_directory": str(cache)}
-            if subsoil == "stiff":
-                values["soil_cutoff"] = 250.0
             params, modal = model_parameters(
                 {k: v for k, v in values.items() if not k.startswith(("probe", "cache"))})
             model = load_modal_model(params, modal, cache)

@@ -1,10 +1,9 @@
 """The CI-sized coupled case of the reference tests (issue 6) and its runs, made once per session.
 
 The case: the X2000 bogie (2 wheels) at 200 km/h on the 30-bay stiff CI track of the track
-tests (``ci_track("stiff")``: default modal cut-off 2000 Hz, soil cut-off 250 Hz, probes at
-sleeper 15 in the middle), from x = 5.9023 m (leading wheel; the trailing one starts at 3.0 m)
-for 0.15 s, with the shipped default irregularity ('default') or a smooth rail ('none'). Both
-wheels pass the probe sleeper (x = 9.425 m) at 0.063 s and 0.116 s. Comparison quantities are
+tests (``ci_track("stiff")``: default modal settings, probes at sleeper 15 in the middle),
+from x = 5.9023 m (leading wheel; the trailing one starts at 3.0 m) for 0.15 s, with the
+shipped default irregularity ('default') or a smooth rail ('none'). Both wheels pass the probe sleeper (x = 9.425 m) at 0.063 s and 0.116 s. Comparison quantities are
 taken after a 0.03 s lead-in (the start from statics). The start position is not a multiple of
 the element length divided by the speed step: a wheel never sits exactly on a rail node at an
 output time, where the rail slope (hence rail_vz) jumps and which side a rounding picks would
@@ -52,7 +51,7 @@ parameters = {{ speed = {speed!r}, first_wheel_position = {first} }}
 [[fmu]]
 name = "track"
 path = "{track}"
-parameters = {{ subsoil = "stiff", bays = 30, soil_cutoff = 250.0, probe_sleeper = 15, \
+parameters = {{ subsoil = "stiff", bays = 30, probe_sleeper = 15, \
 probe_rail_x = 9.75, probe_soil_x = 9.5, initial_speed = {speed!r}, \
 irregularity = "{irregularity}", cache_directory = "{cache}" }}
 

@@ -96,11 +96,10 @@ def test_harmonic_steady_state_equals_the_unreduced_receptance(ci_track, frequen
     transient has died out, H the unreduced receptance, within 1 % in amplitude and 0.01 rad
     (1 % of a radian) in phase.
 
-    Model: the CI stiff track with soil modes kept below 250 Hz (fixture ci_track). With the
-    default soil cut-off (100 Hz) the modal receptance itself errs by 7.6 % at 100 Hz and 28 %
-    at 200 Hz (measured on this mesh), a known limit of the soil truncation, not of the time
-    stepping; at 250 Hz it errs by 0.003 % at 200 Hz (0.34 % at 800 Hz from the rail modes'
-    2 kHz cut-off), which this test checks first, so that what remains is the time
+    Model: the CI stiff track with the default modal settings (fixture ci_track). The modal
+    receptance itself errs by 0.04 % at 50 Hz, 0.35 % at 200 Hz (the soil above its 100 Hz
+    cut-off, carried by the shifted soil vectors) and 0.34 % at 800 Hz (the rail modes' 2 kHz
+    cut-off) at this point, which this test checks first, so that what remains is the time
     integration.
     Error budget of the stepping: the force is linear between step ends, whose fundamental is
     the sinusoid's times sinc^2(omega h / 2) ~ 1 - (omega h)^2 / 12: 0.03 %, 0.13 %, 0.13 % for
@@ -111,8 +110,8 @@ def test_harmonic_steady_state_equals_the_unreduced_receptance(ci_track, frequen
     x = params.sleeper_position(SLEEPER) + 0.1
     reference = unreduced_receptance(system, np.array([frequency]), x, x)[0]
     modal = modal_receptance(model, np.array([frequency]), x, x)[0]
-    # the modal model's own error, part of the 1 % budget: measured 0.003 % at 50 and 200 Hz,
-    # 0.34 % at 800 Hz (rail modes truncated at the 2 kHz cut-off)
+    # the modal model's own error, part of the 1 % budget: measured 0.04 % at 50 Hz, 0.35 % at
+    # 200 Hz, 0.34 % at 800 Hz
     assert abs(modal / reference - 1) < 5e-3
 
     omega = 2 * np.pi * frequency

@@ -524,7 +524,7 @@ fmu.instantiate()
 fmu.setupExperiment(startTime=0.0)
 fmu.enterInitializationMode()
 fmu.setInteger([vr["bays"], vr["probe_sleeper"]], [30, 15])
-fmu.setReal([vr["soil_cutoff"], vr["probe_rail_x"], vr["probe_soil_x"]], [250.0, 9.75, 9.5])
+fmu.setReal([vr["soil_cutoff"], vr["probe_rail_x"], vr["probe_soil_x"]], [100.0, 9.75, 9.5])
 fmu.setString([vr["cache_directory"], vr["irregularity"]], [sys.argv[3], "default"])
 fmu.setReal([vr["contact[1].x"], vr["contact[2].x"], vr["contact[1].force"],
              vr["contact[2].force"]], [9.0, 6.1, 89.5e3, 89.5e3])

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.linalg as sl
+import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from fmus.track_ground import (
@@ -24,6 +25,7 @@ from fmus.track_ground.modal import (
     ModalParameters,
     complex_modes,
     count_below,
+    eigsh_below,
     real_modes,
     reduce,
 )
@@ -128,8 +130,9 @@ def test_truncation_error_falls_as_the_cutoff_rises(rigid30):
 
 def test_soil_receptance_bands(stiff30, capsys):
     """With soil the modal model is within 1 % below 0.8 soil_cutoff and between 4 soil_cutoff
-    and cutoff/2; in between the soil is represented only by constraint and inertia-relief
-    modes (error printed, about 40 % at worst with the defaults)."""
+    and cutoff/2, and within 1.5 % in between, where the soil's fixed-interface modes are cut
+    and its response comes from the shifted vectors (``soil_shifts``; measured 0.94 % at
+    180 Hz on this 30-bay stiff track, 40 % without them)."""
     p, system, model = stiff30
     mp = ModalParameters()
     x = p.sleeper_position(15)
@@ -137,24 +140,59 @@ def test_soil_receptance_bands(stiff30, capsys):
     # soil layer and track resonances are several Hz wide at 3 % damping and above).
     low = np.arange(2.0, 0.8 * mp.soil_cutoff + 1, 6.0)
     high = np.arange(4 * mp.soil_cutoff, mp.cutoff / 2 + 1, 40.0)
-    mid = np.arange(0.8 * mp.soil_cutoff, 4 * mp.soil_cutoff, 20.0)
+    mid = np.arange(0.8 * mp.soil_cutoff, 4 * mp.soil_cutoff, 10.0)
     for where in (x, x + 0.325):
         assert _relative_error(model, system, low, where).max() < 0.01
         assert _relative_error(model, system, high, where).max() < 0.01
+        assert _relative_error(model, system, mid, where).max() < 0.015
     worst = _relative_error(model, system, mid, x)
     with capsys.disabled():
         print(f"\nstiff 30 bays: worst receptance error in {mid[0]:.0f}-{mid[-1]:.0f} Hz "
-              f"{worst.max() * 100:.1f} % at {mid[np.argmax(worst)]:.0f} Hz "
+              f"{worst.max() * 100:.2f} % at {mid[np.argmax(worst)]:.0f} Hz "
               f"(soil_cutoff {mp.soil_cutoff:.0f} Hz, {model.n_real_modes} real modes)")
+
+
+def test_shifted_soil_vectors_carry_the_soil_above_its_cutoff(stiff30):
+    """The band 100-400 Hz above the soil cut-off: plain Craig-Bampton with one block of
+    inertia-relief vectors (the former default) errs by tens of per cent there (measured
+    40 %); the shifted responses bring it below 1.5 %, and each shift added lowers the error
+    (no shift, 2, 4 shifts)."""
+    p, system, model = stiff30
+    f = np.arange(100.0, 400.0, 10.0)
+    x = p.sleeper_position(15)
+    krylov = reduce(system, ModalParameters(soil_shifts=(), soil_krylov_order=1))
+    two = reduce(system, ModalParameters(soil_shifts=(1.5, 3.0)))
+    errors = [_relative_error(m, system, f, x).max() for m in (krylov, two, model)]
+    assert errors[0] > 0.2
+    assert errors[0] > errors[1] > errors[2]
+    assert errors[2] < 0.015
+    # two vectors (real and imaginary part) per ballast rod and shift
+    assert model.n_soil_krylov == 2 * 30 * len(ModalParameters().soil_shifts)
 
 
 def test_soil_error_falls_as_the_soil_cutoff_rises(stiff30):
     p, system, model = stiff30
-    finer = reduce(system, ModalParameters(soil_cutoff=200.0))
+    plain = reduce(system, ModalParameters(soil_shifts=()))
+    finer = reduce(system, ModalParameters(soil_shifts=(), soil_cutoff=200.0))
     f = np.arange(100.0, 400.0, 25.0)
     x = p.sleeper_position(15)
     assert _relative_error(finer, system, f, x).max() < 0.5 * _relative_error(
-        model, system, f, x).max()
+        plain, system, f, x).max()
+
+
+def test_sliced_eigen_solution_equals_the_analytical_spectrum():
+    """Spectrum slicing (``eigsh_below``'s path for many pairs) on a fixed-fixed chain of
+    3,000 unit masses and springs, whose eigenvalues are 2 - 2 cos(j pi / (n + 1)): all pairs
+    below the limit, none twice, M-orthonormal, eigenvalues to 1e-10."""
+    n = 3000
+    K = sp.diags([-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]).tocsc()
+    M = sp.identity(n, format="csc")
+    exact = 2 - 2 * np.cos(np.arange(1, n + 1) * np.pi / (n + 1))
+    omega_max = np.sqrt(exact[130] - 1e-9)  # 130 pairs below
+    w2, v = eigsh_below(K, M, omega_max, slice_size=20)
+    assert w2.size == 130
+    assert np.abs(w2 - exact[:130]).max() < 1e-10
+    assert np.abs(v.T @ (M @ v) - np.eye(130)).max() < 1e-8
 
 
 @pytest.mark.parametrize("fixture", ["rigid30", "stiff30"])
@@ -193,6 +231,10 @@ def test_modal_parameters_validation():
         ModalParameters(cutoff=-1.0)
     with pytest.raises(ParameterError, match="modal.soil_krylov_order"):
         ModalParameters(soil_krylov_order=1.5)
+    with pytest.raises(ParameterError, match=r"modal.soil_shifts\[1\] = -2.0"):
+        ModalParameters(soil_shifts=(1.1, -2.0))
+    with pytest.raises(ParameterError, match="modal.soil_shifts = 'abc'"):
+        ModalParameters(soil_shifts="abc")
     with pytest.raises(ParameterError, match="modal.cutoff = 1.0"):
         reduce(assemble(TrackParameters.paper("rigid", mesh=MeshParameters(bays=4))),
                ModalParameters(cutoff=1.0))

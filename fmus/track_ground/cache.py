@@ -25,7 +25,7 @@ from .parameters import TrackParameters
 __all__ = ["MODEL_VERSION", "cache_dir", "cache_key", "load_or_reduce", "save", "load"]
 
 #: Bump when assembly or reduction changes results for the same parameters.
-MODEL_VERSION = 2
+MODEL_VERSION = 3
 
 _ARRAYS = ("eigenvalues", "weight", "rail_x", "rail_phi", "rail_shapes", "rail_residual")
 _SCALARS = ("n_dofs", "n_real_modes", "n_soil_modes", "n_below_cutoff", "n_soil_krylov",

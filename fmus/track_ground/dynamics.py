@@ -4,22 +4,29 @@ Physics as a function of explicit state: ``TrackState`` holds the modal coordina
 contact loads and positions at the current time; ``step(model, state, x_end, f_end, h)``
 returns the state at the end of a step of length h together with the outputs there.
 
-Within a step the contact positions and forces are taken linear in time between their start
-and end values (first-order hold, the shape the master's iteration converges), and so is the
-modal load g_n(t) = sum_i shape_n(x_i(t)) F_i(t) that they produce. For that input shape the
-update of each uncoupled modal equation (Eq. 14 with a_n = 1), dq_n/dt = lambda_n q_n + g_n(t),
-is exact (``exponential_step_coefficients``): the step size limits only how well a linear
-function follows the true load history, never the stability or the modal dynamics. The load
-position's motion within the step enters through g at the two ends; at 55.6 m/s and 0.1 ms
-steps the load moves 5.6 mm, 3 % of a rail element.
+Within a step the contact positions move linearly between their start and end values, and
+the modal load g_n(t) = sum_i shape_n(x_i(t)) F_i(t) that the contacts produce is taken as the
+quadratic through its values at the end of the step, its start and the start of the step
+before (the first step after a start from statics: linear). For that load the update of each
+uncoupled modal equation (Eq. 14 with a_n = 1), dq_n/dt = lambda_n q_n + g_n(t), is exact
+(``exponential_step_coefficients``, ``quadratic_step_coefficient``): the step size limits only
+how well the interpolant follows the true load history, never the stability or the modal
+dynamics. The end-of-step load rate dg/dt and force rate dF/dt are the interpolants' slopes at
+the end, second-order accurate, so the probe accelerations q'' = lambda q' + dg/dt converge at
+second order too; a first-order rate (the mean over the last step) would need the modal state
+advanced for a linear load, since a rate that is not the derivative of the load the state
+followed gives the quasi-static pseudo-modes a spurious acceleration. The load position's
+motion within the step enters through g at the step ends; at 55.6 m/s and 0.1 ms steps the
+load moves 5.6 mm, 3 % of a rail element.
 
 Outputs at the end of the step (z positive downward):
 - rail deflection under each contact, w_i = Re(sum_n weight_n N(x_i) P_n q_n) + sum_j
   G(x_i, x_j) F_j with G the residual flexibility (static correction),
 - its total time derivative for the moving contact (Eq. 17): dw/dt = partial_t w + v_i dw/dx,
 - probes: displacement, velocity and acceleration of sleepers, the ballast bottom and the
-  soil surface (the residual part enters displacement and velocity; its acceleration term,
-  which needs d2F/dt2, is left out).
+  soil surface (the residual part enters displacement and velocity, the latter with the rate
+  of the residual flexibility as the contacts move; its acceleration term, which needs
+  d2F/dt2, is left out, as in the monolithic reference).
 """
 
 from __future__ import annotations
@@ -28,7 +35,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .modal import ModalModel, RailPoint, exponential_step_coefficients
+from .modal import (
+    ModalModel,
+    RailPoint,
+    exponential_step_coefficients,
+    quadratic_step_coefficient,
+)
 
 __all__ = ["TrackState", "TrackOutputs", "MovingLoadTrack"]
 
@@ -43,9 +55,12 @@ class TrackState:
         force: (n_contacts,) contact forces, N (compression positive, acting downward on the
             rail).
         modal_load: (m,) complex g_n at this instant (from x and force).
-        force_rate: (n_contacts,) dF/dt over the last step, N/s.
+        force_rate: (n_contacts,) dF/dt at this instant (slope of the interpolant), N/s.
         speed: (n_contacts,) dx/dt over the last step, m/s.
-        modal_load_rate: (m,) dg/dt over the last step.
+        modal_load_rate: (m,) dg/dt at this instant (slope of the interpolant).
+        previous_load: (m,) g_n at the start of the last step.
+        previous_force: (n_contacts,) contact forces at the start of the last step, N.
+        previous_step: length of the last step, s (0 after a start from statics: no history).
     """
 
     q: np.ndarray
@@ -55,9 +70,13 @@ class TrackState:
     force_rate: np.ndarray
     speed: np.ndarray
     modal_load_rate: np.ndarray
+    previous_load: np.ndarray
+    previous_force: np.ndarray
+    previous_step: float = 0.0
 
     def copy(self) -> TrackState:
-        return TrackState(**{k: np.array(v, copy=True) for k, v in self.__dict__.items()})
+        return TrackState(**{k: (float(v) if k == "previous_step" else np.array(v, copy=True))
+                             for k, v in self.__dict__.items()})
 
 
 @dataclass
@@ -142,19 +161,28 @@ class MovingLoadTrack:
         qddot = self.model.eigenvalues * qdot + state.modal_load_rate
         rail_z, rail_vz = self._rail_outputs(points, state, qdot)
         probes: dict[str, dict[str, np.ndarray]] = {}
+        # residual part of a probe velocity: G dF/dt + (dG/dt following the contacts) F
+        moving_force = state.speed * state.force
         for name, rows in self._probe_rows.items():
-            resid = np.array([[self.model.probe_residual_to(name, int(k), p) for p in points]
-                              for k in self.probe_points[name]]).reshape(rows.shape[0], -1)
+            k_all = [int(k) for k in self.probe_points[name]]
+            resid = np.array([[self.model.probe_residual_to(name, k, p) for p in points]
+                              for k in k_all]).reshape(rows.shape[0], -1)
+            resid_dx = np.array([[self.model.probe_residual_to(name, k, p, 1) for p in points]
+                                 for k in k_all]).reshape(rows.shape[0], -1)
             probes[name] = {"z": (rows @ state.q).real + resid @ state.force,
-                            "v": (rows @ qdot).real + resid @ state.force_rate,
+                            "v": ((rows @ qdot).real + resid @ state.force_rate
+                                  + resid_dx @ moving_force),
                             "a": (rows @ qddot).real}
         if self._rail_probe_points:
             rows = np.array([self.model.rail_row(p) * self.model.weight
                              for p in self._rail_probe_points])
             resid = np.array([[self.model.residual_between(rp, p) for p in points]
                               for rp in self._rail_probe_points])
+            resid_dx = np.array([[self.model.residual_between(rp, p, derivative_b=1)
+                                  for p in points] for rp in self._rail_probe_points])
             probes["rail"] = {"z": (rows @ state.q).real + resid @ state.force,
-                              "v": (rows @ qdot).real + resid @ state.force_rate,
+                              "v": ((rows @ qdot).real + resid @ state.force_rate
+                                    + resid_dx @ moving_force),
                               "a": (rows @ qddot).real}
         return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probes=probes)
 
@@ -167,14 +195,18 @@ class MovingLoadTrack:
         q = -g / self.model.eigenvalues
         zeros_c = np.zeros_like(x)
         return TrackState(q=q, x=x, force=force, modal_load=g, force_rate=zeros_c.copy(),
-                          speed=zeros_c.copy(), modal_load_rate=np.zeros_like(g))
+                          speed=zeros_c.copy(), modal_load_rate=np.zeros_like(g),
+                          previous_load=g.copy(), previous_force=force.copy(),
+                          previous_step=0.0)
 
-    def _coefficients(self, h: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _coefficients(self, h: float
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         c = self._step_cache.get(h)
         if c is None:
             if len(self._step_cache) > 64:
                 self._step_cache.clear()
-            c = exponential_step_coefficients(self.model.eigenvalues, h)
+            c = (*exponential_step_coefficients(self.model.eigenvalues, h),
+                 quadratic_step_coefficient(self.model.eigenvalues, h))
             self._step_cache[h] = c
         return c
 
@@ -199,10 +231,22 @@ class MovingLoadTrack:
             except ValueError as err:
                 raise ValueError(f"contact[{i + 1}].x: {err}") from None
         g_end = self.modal_load(points, force_end)
-        E, c0, c1 = self._coefficients(float(h))
-        q = E * state.q + c0 * state.modal_load + c1 * g_end
+        E, c0, c1, c2 = self._coefficients(float(h))
+        hp = float(state.previous_step)
+        load_slope = (g_end - state.modal_load) / h
+        force_slope = (force_end - state.force) / h
+        if hp > 0:
+            # curvature of the quadratic through (t0 - hp, t0, t0 + h)
+            load_curvature = (load_slope - (state.modal_load - state.previous_load) / hp) / (h + hp)
+            force_curvature = (force_slope - (state.force - state.previous_force) / hp) / (h + hp)
+        else:
+            load_curvature = np.zeros_like(g_end)
+            force_curvature = np.zeros_like(force_end)
+        q = E * state.q + c0 * state.modal_load + c1 * g_end + c2 * load_curvature
         new = TrackState(q=q, x=x_end.copy(), force=force_end.copy(), modal_load=g_end,
-                         force_rate=(force_end - state.force) / h,
+                         force_rate=force_slope + force_curvature * h,
                          speed=(x_end - state.x) / h,
-                         modal_load_rate=(g_end - state.modal_load) / h)
+                         modal_load_rate=load_slope + load_curvature * h,
+                         previous_load=state.modal_load.copy(),
+                         previous_force=state.force.copy(), previous_step=float(h))
         return new, self.outputs(new)

@@ -8,8 +8,9 @@ therefore goes in three steps, each a projection of the same model:
 1. Component mode synthesis of the subsoil (Craig & Bampton 1968, AIAA J. 6:1313-1319): the
    soil dofs that touch the ballast (its surface) stay physical, the inner soil is represented
    by its static constraint modes plus its fixed-interface modes below
-   ``ModalParameters.soil_cutoff``. The mesh resolves the soil waves only up to a few tens of
-   Hz, so this cut-off removes mesh modes rather than physics.
+   ``ModalParameters.soil_cutoff``, plus its dynamic response to the ballast loads at a few
+   frequencies above that cut-off (``ModalParameters.soil_shifts``), which carries the band
+   where the truncated soil modes are too dense to keep.
 2. Real (undamped) modes of the reduced system below ``ModalParameters.cutoff``.
 3. The complex modes of the damped system projected on those real modes (the paper's Eq. 11
    with non-proportional damping from pads, ballast, soil and boundary dashpots), normalised as
@@ -49,6 +50,7 @@ __all__ = [
     "count_below",
     "eigsh_below",
     "exponential_step_coefficients",
+    "quadratic_step_coefficient",
 ]
 
 
@@ -63,19 +65,30 @@ class ModalParameters:
         soil_cutoff: Hz, fixed-interface subsoil modes below this frequency are kept in the
             component mode synthesis. 100 Hz: the default 0.5 m soil mesh resolves shear
             waves in the embankment (124 m/s) only to some 25-50 Hz, so the soil modes above
-            are mesh modes; the receptance with soil agrees with the unreduced one within 1 %
-            below about 0.8 times this value and again above about 4 times it, and errs by up
-            to some 40 % in between (measured on the paper's mesh; see the README). Raise it
-            (at a cost in modes) when the 100-400 Hz soil response matters.
+            are mesh modes. Above this cut-off the soil's response comes from the shifted
+            vectors (``soil_shifts``): the receptance with soil agrees with the unreduced one
+            within 1 % below about 0.8 times this value and above about 4 times it, and within
+            about 1.3 % in between (measured on the 30-bay and the paper's stiff mesh; without
+            shifted vectors up to 40 %).
         max_soil_modes: upper bound on the fixed-interface soil modes. When more than this
             many lie below ``soil_cutoff`` (soft ground: 1,760 below 100 Hz on the paper's
             mesh), the soil cut-off is lowered to the frequency that keeps this many (found by
             Sturm counts) and reported as ``ModalModel.soil_cutoff_used``. 600 keeps the cold
             reduction of the paper's mesh under a minute on a 2-core machine.
+        soil_shifts: frequencies, as multiples of the soil cut-off used, at which the
+            soil's exact dynamic response to the ballast loads (real and imaginary parts,
+            with the soil damping) is added to the soil basis: a multi-point rational Krylov
+            enrichment (moment matching at each shift; Grimme 1997, PhD thesis, Univ.
+            Illinois) that carries the soil above ``soil_cutoff``, where its fixed-interface
+            modes are too dense to keep. Each shift adds two vectors per sleeper. Default
+            (1.1, 1.5, 2.2, 3.5): on the 30-bay stiff track the receptance error in
+            80-400 Hz falls from 40 % (no shift) to under 1 % with 2.0x the soil vectors of one
+            Krylov block. Empty: none.
         soil_krylov_order: blocks of inertia-relief vectors of the soil constraint modes
-            (0: plain Craig-Bampton). 1: the soil's inertia above ``soil_cutoff`` enters to
-            first order, which cuts the receptance error near the soil cut-off several-fold;
-            each order adds about as many vectors as the soil has interface dofs.
+            (0, the default with shifts: none). Each block carries the soil's inertia above
+            ``soil_cutoff`` one order further in frequency about zero, which does not converge
+            above the first truncated soil mode; each adds about as many vectors as the soil
+            has interface dofs. 1 was the default before ``soil_shifts``.
         damping_augmentation: relative singular-value threshold of the damping-force Ritz
             vectors added to the modes (0 switches them off). 1e-2: with it, the modal
             receptance of the damped track on a rigid base agrees with the unreduced one to
@@ -87,7 +100,8 @@ class ModalParameters:
     cutoff: float = 2000.0
     soil_cutoff: float = 100.0
     max_soil_modes: int = 600
-    soil_krylov_order: int = 1
+    soil_shifts: tuple[float, ...] = (1.1, 1.5, 2.2, 3.5)
+    soil_krylov_order: int = 0
     damping_augmentation: float = 1e-2
     static_correction: bool = True
 
@@ -95,6 +109,15 @@ class ModalParameters:
         _check("modal", "cutoff", self.cutoff, positive=True)
         _check("modal", "soil_cutoff", self.soil_cutoff, positive=True)
         _check("modal", "soil_krylov_order", self.soil_krylov_order, integer=True, minimum=0)
+        try:
+            shifts = tuple(float(v) for v in self.soil_shifts)
+        except (TypeError, ValueError):
+            raise ParameterError(f"modal.soil_shifts = {self.soil_shifts!r}: must be a "
+                                 "sequence of positive numbers (multiples of the soil cut-off)"
+                                 ) from None
+        for k, v in enumerate(shifts):
+            _check("modal", f"soil_shifts[{k}]", v, positive=True)
+        object.__setattr__(self, "soil_shifts", shifts)
         _check("modal", "max_soil_modes", self.max_soil_modes, integer=True, minimum=0)
         _check("modal", "damping_augmentation", self.damping_augmentation, nonnegative=True,
                lt=1.0)
@@ -127,13 +150,18 @@ def count_below(K: sp.spmatrix, M: sp.spmatrix, omega: float) -> int | None:
     return int(np.sum(lu.U.diagonal() < 0))
 
 
-def eigsh_below(K: sp.spmatrix, M: sp.spmatrix, omega_max: float
+def eigsh_below(K: sp.spmatrix, M: sp.spmatrix, omega_max: float, slice_size: int = 150
                 ) -> tuple[np.ndarray, np.ndarray]:
     """All eigenpairs K v = w^2 M v with w < omega_max (rad/s), M-normalised, ascending.
 
-    Small problems are solved densely; large ones by shift-invert Lanczos (ARPACK) around 0,
-    asking for the number of pairs that a Sturm count gives (or growing the request until the
-    largest pair found lies above omega_max when the count is not available).
+    Small problems are solved densely; large ones by shift-invert Lanczos (ARPACK). With a
+    Sturm count of more than ``2 * slice_size`` pairs, the interval [0, omega_max^2) is sliced
+    into windows of about ``slice_size`` pairs each, each solved around its centre for exactly
+    the pairs that Sturm counts at its edges give (spectrum slicing: the cost of Lanczos grows
+    with the square of the pairs asked for, so slices are several times cheaper than one run
+    for all). Otherwise, or when a slice does not return its count, one run around 0 asks for
+    the counted pairs (or grows the request until the largest pair found lies above omega_max
+    when the count is not available).
     """
     n = K.shape[0]
     if n <= 2500:
@@ -141,6 +169,10 @@ def eigsh_below(K: sp.spmatrix, M: sp.spmatrix, omega_max: float
         keep = w2 < omega_max**2
         return w2[keep], v[:, keep]
     count = count_below(K, M, omega_max)
+    if count is not None and count > 2 * slice_size:
+        sliced = _eigsh_sliced(K, M, omega_max**2, count, slice_size)
+        if sliced is not None:
+            return sliced
     k = min(n - 2, count + 5) if count is not None else min(n - 2, 200)
     while True:
         if k <= 0:
@@ -153,6 +185,40 @@ def eigsh_below(K: sp.spmatrix, M: sp.spmatrix, omega_max: float
             return w2[keep], v[:, keep]
         density = k / max(w2[-1], 1e-30)
         k = min(n - 2, int(1.3 * density * omega_max**2) + 50)
+
+
+def _eigsh_sliced(K: sp.spmatrix, M: sp.spmatrix, top: float, count: int, slice_size: int
+                  ) -> tuple[np.ndarray, np.ndarray] | None:
+    """All ``count`` eigenpairs with w^2 < top by slices of equal width in w^2 (about
+    ``slice_size`` pairs each in a 2D continuum, whose mode count grows as w^2), or None when a
+    Sturm count fails or a slice does not return exactly its counted pairs."""
+    n_slices = math.ceil(count / slice_size)
+    edges = np.linspace(0.0, top, n_slices + 1)
+    counts = [0]
+    for e in edges[1:-1]:
+        c = count_below(K, M, math.sqrt(e))
+        if c is None:
+            return None
+        counts.append(c)
+    counts.append(count)
+    Kc, Mc = K.tocsc(), M.tocsc()
+    values, vectors = [], []
+    for a, b, ca, cb in zip(edges[:-1], edges[1:], counts[:-1], counts[1:], strict=True):
+        k = cb - ca
+        if k == 0:
+            continue
+        # the k pairs nearest the centre are those of the slice (plus a margin for ties)
+        w2, v = sla.eigsh(Kc, k=min(Kc.shape[0] - 2, k + 4), M=Mc, sigma=0.5 * (a + b),
+                          which="LM")
+        inside = (w2 >= a) & (w2 < b)
+        if int(inside.sum()) != k:
+            return None
+        values.append(w2[inside])
+        vectors.append(v[:, inside])
+    w2 = np.concatenate(values)
+    v = np.hstack(vectors)
+    order = np.argsort(w2)
+    return w2[order], v[:, order]
 
 
 @dataclass(frozen=True)
@@ -201,7 +267,7 @@ class ModalModel:
         n_real_modes: real (pseudo-)modes entering the complex eigen-solve (step 3).
         n_soil_modes: fixed-interface soil modes kept in step 1.
         n_below_cutoff: real modes below the cut-off (step 2, before damping augmentation).
-        n_soil_krylov: inertia-relief vectors of the soil kept in step 1.
+        n_soil_krylov: inertia-relief and shifted vectors of the soil kept in step 1.
         soil_cutoff_used: Hz, the soil cut-off applied (``ModalParameters.soil_cutoff``, or
             lower when capped by ``max_soil_modes``; 0 without subsoil).
         track_length: m.
@@ -260,9 +326,12 @@ class ModalModel:
         nb = (b.n, b.dn, b.d2n)[derivative_b]
         return float(na @ self.rail_residual[np.ix_(a.dofs, b.dofs)] @ nb)
 
-    def probe_residual_to(self, name: str, index: int, point: RailPoint) -> float:
-        """Residual flexibility between probe ``name[index]`` and a rail point, m/N."""
-        return float(self.probe_residual[name][index, point.dofs] @ point.n)
+    def probe_residual_to(self, name: str, index: int, point: RailPoint, derivative: int = 0
+                          ) -> float:
+        """Residual flexibility between probe ``name[index]`` and a rail point, m/N, or its
+        derivative with respect to the rail point's position (``derivative`` 1, N^-1)."""
+        n = (point.n, point.dn, point.d2n)[derivative]
+        return float(self.probe_residual[name][index, point.dofs] @ n)
 
     def receptance(self, frequencies: np.ndarray, response: RailPoint, load: RailPoint
                    ) -> np.ndarray:
@@ -300,6 +369,29 @@ def exponential_step_coefficients(eigenvalues: np.ndarray, h: float
     phi1 = np.where(small, 1 + z / 2 + z * z / 6 + z**3 / 24, (E - 1) / zs)
     phi2 = np.where(small, 0.5 + z / 6 + z * z / 24 + z**3 / 120, (E - 1 - z) / (zs * zs))
     return E, h * (phi1 - phi2), h * phi2
+
+
+def quadratic_step_coefficient(eigenvalues: np.ndarray, h: float) -> np.ndarray:
+    """Weight of the curvature of g in the exact update of dq/dt = lambda q + g(t).
+
+    For g(t0 + s) = a + b s + c s^2 over the step, q(h) = E q(0) + c0 g(0) + c1 g(h) + c2 c
+    with E, c0, c1 of ``exponential_step_coefficients`` and c2 = h^3 (2 phi3(z) - phi2(z)),
+    phi3(z) = (e^z - 1 - z - z^2/2)/z^3 (from the integrals h^(k+1) k! phi_(k+1) of e^(lambda
+    (h - s)) s^k). For |z| < 0.1 the series -sum_j (j + 1) z^j / (j + 3)! avoids the
+    cancellation of the closed form.
+    """
+    z = np.asarray(eigenvalues, dtype=complex) * h
+    small = np.abs(z) < 0.1
+    zs = np.where(small, 1.0, z)
+    closed = (2 * (np.exp(zs) - 1 - zs - zs * zs / 2) / zs - (np.exp(zs) - 1 - zs)) / (zs * zs)
+    series = np.zeros_like(z)
+    term = np.ones_like(z)
+    factorial = 6.0
+    for j in range(10):
+        series -= (j + 1) * term / factorial
+        term = term * z
+        factorial *= j + 4
+    return h**3 * np.where(small, series, closed)
 
 
 def _partition_soil(system: TrackSystem) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -396,9 +488,9 @@ def _craig_bampton_basis(system: TrackSystem, modal: ModalParameters,
     Identity on the non-soil and soil-interface dofs (with the interior soil following as its
     static constraint modes), plus the interior's fixed-interface modes below
     ``modal.soil_cutoff``, plus ``modal.soil_krylov_order`` blocks of inertia-relief (Krylov)
-    vectors of the constraint modes, K_ii^-1 M (...), which carry the soil's inertia above the
-    cut-off to first and second order in frequency. Returns (basis, soil modes, Krylov vectors,
-    soil cut-off used in Hz).
+    vectors of the constraint modes, K_ii^-1 M (...), plus the shifted responses to the track's
+    loads at ``modal.soil_shifts`` (``_shifted_soil_vectors``). Returns (basis, soil modes,
+    Krylov and shifted vectors, soil cut-off used in Hz).
     """
     track, bnd, inner = _partition_soil(system)
     n = system.n_dofs
@@ -418,10 +510,44 @@ def _craig_bampton_basis(system: TrackSystem, modal: ModalParameters,
         krylov = _m_orthonormal(lu.solve(load), Mii, basis, 1e-12)
         basis = np.hstack([basis, krylov])
         load = Mii @ krylov
+    if modal.soil_shifts:
+        shifted = _shifted_soil_vectors(system, track, bnd, inner, psi,
+                                        [r * soil_cutoff for r in modal.soil_shifts])
+        basis = np.hstack([basis, _m_orthonormal(shifted, Mii, basis, 1e-8)])
     keep = np.concatenate([track, bnd])
     W = np.hstack([psi, basis])
     return (_SoilBasis(n=n, keep=keep, inner=inner, n_bnd=bnd.size, W=W), phi.shape[1],
             basis.shape[1] - phi.shape[1], soil_cutoff)
+
+
+def _shifted_soil_vectors(system: TrackSystem, track: np.ndarray, bnd: np.ndarray,
+                          inner: np.ndarray, psi: np.ndarray, frequencies: list[float]
+                          ) -> np.ndarray:
+    """Interior parts of the soil's response to the track's loads at the given frequencies.
+
+    The loads are the columns of the track-to-soil coupling (one per ballast rod bottom, the
+    footprint of each rod). At each frequency f the whole soil (interface and interior, with
+    its damping and boundary dashpots) is solved, Z(f) u = T with Z = K + i w C - w^2 M, and
+    the part of the interior response that the static constraint modes do not give,
+    u_i - psi u_b, enters the basis by its real and imaginary parts. With these vectors the
+    reduced soil reproduces its dynamic flexibility under the track's loads at every shift
+    exactly (and the statics already through psi), so the response between and around the
+    shifts converges as the shifts get denser.
+    """
+    K, C, M = (A.tocsr() for A in (system.K, system.C, system.M))
+    soil = np.concatenate([bnd, inner])
+    coupling = (abs(K) + abs(C))[bnd][:, track]
+    cols = np.flatnonzero(np.asarray(coupling.sum(axis=0)).ravel() > 0)
+    T = np.zeros((soil.size, cols.size), dtype=complex)
+    T[:bnd.size] = K[bnd][:, track[cols]].toarray()
+    Kss, Css, Mss = (A[soil][:, soil] for A in (K, C, M))
+    out = []
+    for f in frequencies:
+        w = 2 * math.pi * f
+        u = sla.splu((Kss + 1j * w * Css - w * w * Mss).tocsc()).solve(T)
+        d = u[bnd.size:] - psi @ u[:bnd.size]
+        out.extend([d.real, d.imag])
+    return np.hstack(out) if out else np.zeros((inner.size, 0))
 
 
 def _capped_cutoff(K: sp.spmatrix, M: sp.spmatrix, cutoff: float, max_modes: int) -> float:
