@@ -1,13 +1,13 @@
 """The CI-sized coupled case of the reference tests (issue 6) and its runs, made once per session.
 
-The case: the X2000 bogie (2 wheels) at 200 km/h on the 30-bay stiff CI track of the track
-tests (``ci_track("stiff")``: default modal settings, probes at sleeper 15 in the middle),
-from x = 5.9023 m (leading wheel; the trailing one starts at 3.0 m) for 0.15 s, with the
-shipped default irregularity ('default') or a smooth rail ('none'). Both wheels pass the probe sleeper (x = 9.425 m) at 0.063 s and 0.116 s. Comparison quantities are
-taken after a 0.03 s lead-in (the start from statics). The start position is not a multiple of
-the element length divided by the speed step: a wheel never sits exactly on a rail node at an
-output time, where the rail slope (hence rail_vz) jumps and which side a rounding picks would
-be arbitrary.
+The case: the X2000 bogie (2 wheels) at 200 km/h on the 30-bay stiff CI track of the track tests
+(``ci_track("stiff")``: default modal settings, probes at sleeper 15 in the middle), from x =
+5.9023 m (leading wheel; the trailing one starts at 3.0 m) for 0.15 s, with the shipped default
+irregularity ('default') or a smooth rail ('none'). Both wheels pass the probe sleeper (x = 9.425
+m) at 0.063 s and 0.116 s. Comparison quantities are taken after a 0.03 s lead-in (the start from
+statics). The start position is not a multiple of the element length divided by the speed step: a
+wheel never sits exactly on a rail node at an output time, where the rail slope (hence rail_vz)
+jumps and which side a rounding picks would be arbitrary.
 
 ``ReferenceStudy`` writes the co-simulation case files and runs the co-simulation (both FMUs
 through the orchestrator), the monolithic and the unreduced reference on demand, memoised, so
