@@ -62,10 +62,10 @@ def test_initial_state_is_the_static_deflection_of_both_models(ci_track):
 
 def test_modal_equals_unreduced_within_two_percent(reference_study):
     """Default modal settings (cut-off 2000 Hz, soil cut-off 100 Hz with shifted soil
-    vectors), CI case with irregularity: the monolithic modal and the unreduced FE solution (Newmark 1e-5 s) agree
-    within 2 % on peak and RMS contact force, peak rail displacement above the probe sleeper and
-    peak sleeper acceleration (measured: forces and displacement within 0.4 %, sleeper
-    acceleration 0.5 %)."""
+    vectors), CI case with irregularity: the monolithic modal and the unreduced FE solution
+    (Newmark 1e-5 s) agree within 2 % on peak and RMS contact force, peak rail displacement
+    above the probe sleeper and peak sleeper acceleration (measured: forces and displacement
+    within 0.4 %, sleeper acceleration 0.5 %)."""
     modal = summary(reference_study.monolithic("default"), lead_in=LEAD_IN)
     full = summary(reference_study.unreduced("default"), lead_in=LEAD_IN)
     differences = relative_differences(modal, full)
