@@ -35,7 +35,8 @@ def _case(params, **changes) -> ReferenceCase:
 
 
 def test_vectorised_rail_rows_equal_the_modal_model(rigid):
-    """The solver's batched interpolation is ModalModel.rail_point/rail_row/residual_between
+    """The batched interpolation (fmus.track_ground.rail, used by the track stepping and the
+    monolithic solver) is ModalModel.rail_point/rail_row/residual_between/probe_residual_to
     (same element search and shape functions): equal to round-off (1e-12 relative)."""
     _, model = rigid
     rail = ModalRail(model)
@@ -53,6 +54,12 @@ def test_vectorised_rail_rows_equal_the_modal_model(rigid):
                             for a in points])
     assert np.allclose(rail.residual(loc, loc, 0, 1), expected_dx, rtol=0,
                        atol=1e-12 * np.abs(expected_dx).max())
+    for name in model.probe_residual:
+        for derivative in (0, 1):
+            expected_probe = np.array([model.probe_residual_to(name, 3, p, derivative)
+                                       for p in points])
+            assert np.allclose(rail.probe_residual(name, 3, loc, derivative), expected_probe,
+                               rtol=0, atol=1e-12 * np.abs(expected_probe).max())
 
 
 def test_radau_collocation_equals_scipy_radau(ci_track, track_cache_root):

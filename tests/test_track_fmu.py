@@ -32,6 +32,7 @@ from fmpy.fmi2 import (
 )
 
 from fmus.track_ground.dynamics import MovingLoadTrack
+from fmus.track_ground.fmu_core import _Probes
 from fmus.track_ground.irregularity import SmoothProfile, read_profile_csv
 from fmus.track_ground.receptance import rail_load_vector
 from railcosim.fmubuild import validate
@@ -323,8 +324,11 @@ def test_rollback_is_bit_identical_after_three_restores(track_fmu, ci_track):
 def test_fmu_steps_equal_the_pure_model(track_fmu, ci_track):
     # One source of truth: the FMU runs MovingLoadTrack.step on the cached model, bit for bit.
     values, params, _, model = ci_track("stiff")
-    # the FMU's rail probes: above sleeper 15, then probe_rail_x (same rows, same round-off)
-    track_model = MovingLoadTrack(model, probes={"rail": [params.sleeper_position(15), 9.75]})
+    # the FMU's probes (rail above sleeper 15, then probe_rail_x; sleeper, ballast, soil): the
+    # same stacked rows give the same round-off
+    probes = _Probes(params, model, values).request()
+    assert np.allclose(probes["rail"], [params.sleeper_position(15), 9.75])
+    track_model = MovingLoadTrack(model, probes=probes)
     x, force = varying_inputs(0)
     state = track_model.static_state(np.array(x), np.array(force))
     with running_track(track_fmu, values, x, force) as track:

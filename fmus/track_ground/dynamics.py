@@ -35,12 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .modal import (
-    ModalModel,
-    RailPoint,
-    exponential_step_coefficients,
-    quadratic_step_coefficient,
-)
+from .modal import ModalModel, exponential_step_coefficients, quadratic_step_coefficient
+from .rail import ModalRail, RailLocation
 
 __all__ = ["TrackState", "TrackOutputs", "MovingLoadTrack"]
 
@@ -106,84 +102,94 @@ class MovingLoadTrack:
 
     def __init__(self, model: ModalModel, probes: dict[str, np.ndarray] | None = None) -> None:
         self.model = model
-        self._step_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self.rail = ModalRail(model)
+        self._weight = np.asarray(model.weight, dtype=float)
+        self._step_cache: dict[float, tuple[np.ndarray, ...]] = {}
         self.probe_points: dict[str, np.ndarray] = {}
-        self._probe_rows: dict[str, np.ndarray] = {}
-        self._rail_probe_points: list[RailPoint] = []
+        # all probe points stacked, group by group: weighted modal rows (k, m) and residual
+        # flexibility to the rail dofs (k, 2 n_nodes); rail probes are a group like the others
+        rows: list[np.ndarray] = []
+        residual: list[np.ndarray] = []
+        self._probe_slices: dict[str, slice] = {}
         for name, idx in (probes or {}).items():
             if name == "rail":
-                self._rail_probe_points = [model.rail_point(float(x)) for x in np.atleast_1d(idx)]
-                continue
-            if name not in model.probe_shapes:
-                raise ValueError(f"probe group {name!r} is not in the model (has "
-                                 f"{', '.join(model.probe_shapes) or 'none'})")
-            idx = np.atleast_1d(np.asarray(idx, dtype=int))
-            n_points = model.probe_shapes[name].shape[0]
-            if idx.size and (idx.min() < 0 or idx.max() >= n_points):
-                raise ValueError(f"probe {name!r} index out of range 0..{n_points - 1}: "
-                                 f"{idx.tolist()}")
-            self.probe_points[name] = idx
-            self._probe_rows[name] = model.probe_shapes[name][idx] * model.weight
+                loc = self.rail.locate(np.atleast_1d(np.asarray(idx, dtype=float)))
+                group_rows = self.rail.rows(loc)
+                group_residual = np.einsum("pd,pdr->pr", loc.n, model.rail_residual[loc.dofs])
+            else:
+                if name not in model.probe_shapes:
+                    raise ValueError(f"probe group {name!r} is not in the model (has "
+                                     f"{', '.join(model.probe_shapes) or 'none'})")
+                idx = np.atleast_1d(np.asarray(idx, dtype=int))
+                n_points = model.probe_shapes[name].shape[0]
+                if idx.size and (idx.min() < 0 or idx.max() >= n_points):
+                    raise ValueError(f"probe {name!r} index out of range 0..{n_points - 1}: "
+                                     f"{idx.tolist()}")
+                self.probe_points[name] = idx
+                group_rows = model.probe_shapes[name][idx]
+                group_residual = model.probe_residual[name][idx]
+            start = sum(r.shape[0] for r in rows)
+            self._probe_slices[name] = slice(start, start + group_rows.shape[0])
+            rows.append(group_rows * self._weight)
+            residual.append(np.asarray(group_residual, dtype=float))
+        m, n_rail = model.n_modes, model.rail_residual.shape[0]
+        self._probe_rows = np.vstack(rows) if rows else np.zeros((0, m), dtype=complex)
+        self._probe_residual = np.vstack(residual) if residual else np.zeros((0, n_rail))
 
     # --- modal load and observation -------------------------------------------------------
-    def _points(self, x: np.ndarray) -> list[RailPoint]:
-        return [self.model.rail_point(float(xi)) for xi in x]
+    def locate(self, x: np.ndarray) -> RailLocation:
+        """The contacts at positions x (m) located on the rail; ValueError naming the contact
+        for one off the track."""
+        x = np.asarray(x, dtype=float)
+        try:
+            return self.rail.locate(x, derivatives=False)
+        except ValueError:
+            for i, xi in enumerate(x):
+                try:
+                    self.model.rail_point(float(xi))
+                except ValueError as err:
+                    raise ValueError(f"contact[{i + 1}].x: {err}") from None
+            raise
 
-    def modal_load(self, points: list[RailPoint], force: np.ndarray) -> np.ndarray:
-        """g_n = sum_i shape_n(x_i) F_i (Eq. 13 with the load vector N^T F of Eq. 16)."""
-        g = np.zeros(self.model.n_modes, dtype=complex)
-        for p, f in zip(points, force, strict=True):
-            g += self.model.rail_row(p) * f
-        return g
+    def modal_load(self, loc: RailLocation, force: np.ndarray,
+                   rows: np.ndarray | None = None) -> np.ndarray:
+        """g_n = sum_i shape_n(x_i) F_i (Eq. 13 with the load vector N^T F of Eq. 16);
+        ``rows``: ``self.rail.rows(loc)`` if already computed."""
+        rows = self.rail.rows(loc) if rows is None else rows
+        return np.einsum("i,im->m", np.asarray(force, dtype=float), rows)
 
-    def _rail_outputs(self, points: list[RailPoint], state: TrackState, qdot: np.ndarray
-                      ) -> tuple[np.ndarray, np.ndarray]:
-        m = self.model
-        z = np.empty(len(points))
-        vz = np.empty(len(points))
-        for i, p in enumerate(points):
-            row = m.rail_row(p) * m.weight
-            drow = m.rail_row(p, derivative=1) * m.weight
-            resid = np.array([m.residual_between(p, pj) for pj in points])
-            # d/dt G(x_i(t), x_j(t)) = v_i dG/dx_i + v_j dG/dx_j
-            resid_rate = np.array([state.speed[i] * m.residual_between(p, pj, derivative=1)
-                                   + state.speed[j] * m.residual_between(p, pj, derivative_b=1)
-                                   for j, pj in enumerate(points)])
-            z[i] = (row @ state.q).real + resid @ state.force
-            vz[i] = ((row @ qdot).real + resid @ state.force_rate + resid_rate @ state.force
-                     + state.speed[i] * (drow @ state.q).real)
-        return z, vz
-
-    def outputs(self, state: TrackState) -> TrackOutputs:
-        """Outputs for a state (end of the last step)."""
-        points = self._points(state.x)
-        qdot = self.model.eigenvalues * state.q + state.modal_load
-        qddot = self.model.eigenvalues * qdot + state.modal_load_rate
-        rail_z, rail_vz = self._rail_outputs(points, state, qdot)
+    def outputs(self, state: TrackState, loc: RailLocation | None = None,
+                rows: np.ndarray | None = None) -> TrackOutputs:
+        """Outputs for a state (end of the last step); ``loc``: its contacts, if located,
+        ``rows``: their unweighted modal rows, if computed."""
+        loc = self.locate(state.x) if loc is None else loc
+        rows = self.rail.rows(loc) if rows is None else rows
+        lam = self.model.eigenvalues
+        qdot = lam * state.q + state.modal_load
+        qddot = lam * qdot + state.modal_load_rate
+        w = self._weight
+        wq = w * state.q
+        wqdot = w * qdot
+        flex = self.rail.residual(loc, loc)
+        # d/dt G(x_i(t), x_j(t)) = v_i dG/dx_i + v_j dG/dx_j
+        flex_rate = (state.speed[:, None] * self.rail.residual(loc, loc, 1, 0)
+                     + self.rail.residual(loc, loc, 0, 1) * state.speed[None, :])
+        rail_z = (rows @ wq).real + flex @ state.force
+        rail_vz = ((rows @ wqdot).real + flex @ state.force_rate + flex_rate @ state.force
+                   + state.speed * (self.rail.rows(loc, 1) @ wq).real)
         probes: dict[str, dict[str, np.ndarray]] = {}
-        # residual part of a probe velocity: G dF/dt + (dG/dt following the contacts) F
-        moving_force = state.speed * state.force
-        for name, rows in self._probe_rows.items():
-            k_all = [int(k) for k in self.probe_points[name]]
-            resid = np.array([[self.model.probe_residual_to(name, k, p) for p in points]
-                              for k in k_all]).reshape(rows.shape[0], -1)
-            resid_dx = np.array([[self.model.probe_residual_to(name, k, p, 1) for p in points]
-                                 for k in k_all]).reshape(rows.shape[0], -1)
-            probes[name] = {"z": (rows @ state.q).real + resid @ state.force,
-                            "v": ((rows @ qdot).real + resid @ state.force_rate
-                                  + resid_dx @ moving_force),
-                            "a": (rows @ qddot).real}
-        if self._rail_probe_points:
-            rows = np.array([self.model.rail_row(p) * self.model.weight
-                             for p in self._rail_probe_points])
-            resid = np.array([[self.model.residual_between(rp, p) for p in points]
-                              for rp in self._rail_probe_points])
-            resid_dx = np.array([[self.model.residual_between(rp, p, derivative_b=1)
-                                  for p in points] for rp in self._rail_probe_points])
-            probes["rail"] = {"z": (rows @ state.q).real + resid @ state.force,
-                              "v": ((rows @ qdot).real + resid @ state.force_rate
-                                    + resid_dx @ moving_force),
-                              "a": (rows @ qddot).real}
+        if self._probe_slices:
+            # residual part of a probe velocity: G dF/dt + (dG/dt following the contacts) F
+            block = self._probe_residual[:, loc.dofs]  # (k, contacts, 4)
+            resid = np.einsum("kpd,pd->kp", block, loc.n)
+            resid_dx = np.einsum("kpd,pd->kp", block, loc.dn)
+            prows = self._probe_rows
+            z = (prows @ state.q).real + resid @ state.force
+            v = ((prows @ qdot).real + resid @ state.force_rate
+                 + resid_dx @ (state.speed * state.force))
+            a = (prows @ qddot).real
+            for name, cut in self._probe_slices.items():
+                probes[name] = {"z": z[cut], "v": v[cut], "a": a[cut]}
         return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probes=probes)
 
     # --- state transitions ---------------------------------------------------------------
@@ -191,7 +197,7 @@ class MovingLoadTrack:
         """Static equilibrium under forces at rest at x: dq/dt = 0, q = -g / lambda."""
         x = np.asarray(x, dtype=float).copy()
         force = np.asarray(force, dtype=float).copy()
-        g = self.modal_load(self._points(x), force)
+        g = self.modal_load(self.locate(x), force)
         q = -g / self.model.eigenvalues
         zeros_c = np.zeros_like(x)
         return TrackState(q=q, x=x, force=force, modal_load=g, force_rate=zeros_c.copy(),
@@ -224,13 +230,9 @@ class MovingLoadTrack:
         force_end = np.asarray(force_end, dtype=float)
         if not np.all(np.isfinite(force_end)):
             raise ValueError(f"contact forces must be finite, got {force_end.tolist()}")
-        points = []
-        for i, xi in enumerate(x_end):
-            try:
-                points.append(self.model.rail_point(float(xi)))
-            except ValueError as err:
-                raise ValueError(f"contact[{i + 1}].x: {err}") from None
-        g_end = self.modal_load(points, force_end)
+        loc = self.locate(x_end)
+        rows = self.rail.rows(loc)
+        g_end = self.modal_load(loc, force_end, rows)
         E, c0, c1, c2 = self._coefficients(float(h))
         hp = float(state.previous_step)
         load_slope = (g_end - state.modal_load) / h
@@ -249,4 +251,4 @@ class MovingLoadTrack:
                          modal_load_rate=load_slope + load_curvature * h,
                          previous_load=state.modal_load.copy(),
                          previous_force=state.force.copy(), previous_step=float(h))
-        return new, self.outputs(new)
+        return new, self.outputs(new, loc, rows)

@@ -1,10 +1,11 @@
 """Pieces both reference solvers share: the vehicle's linear matrices, the Hertz law with its
-tangent, and vectorised rail interpolation on a modal model.
+tangent, and (re-exported from ``fmus.track_ground.rail``) vectorised rail interpolation on a
+modal model.
 
 Nothing here is a second copy of a model: the vehicle matrices come from
 ``fmus.vehicle.model.build_model`` and the contact force from ``fmus.vehicle.model.
-contact_force``; the rail interpolation uses the shape functions and the element search of
-``fmus.track_ground`` (tested equal to ``ModalModel.rail_row`` / ``residual_between``).
+contact_force``; the rail interpolation is the track stepping's own (``fmus.track_ground.rail``,
+tested equal to ``ModalModel.rail_row`` / ``residual_between``).
 """
 
 from __future__ import annotations
@@ -13,11 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fmus.track_ground.elements import (
-    timoshenko_shape_functions,
-    timoshenko_shape_second_derivative,
-)
-from fmus.track_ground.modal import ModalModel
+from fmus.track_ground.rail import ModalRail, RailLocation, locate_on_rail
 from fmus.vehicle.model import build_model, contact_force
 from fmus.vehicle.parameters import VehicleParameters
 
@@ -112,75 +109,3 @@ class ContactLaw:
                 return force, iteration, scaled
         raise RuntimeError(f"contact Newton iteration did not converge in {max_iterations} "
                            f"iterations (last correction {scaled * tolerance:.3g} N)")
-
-
-@dataclass(frozen=True)
-class RailLocation:
-    """Rail points located on the mesh: element, rail-dof rows and shape functions.
-
-    Attributes (P points): element (P,), dofs (P, 4) rows (w1, t1, w2, t2) of the rail-dof
-    vectors, n (P, 4) Nw, dn (P, 4) dNw/dx (1/m), d2n (P, 4) d2Nw/dx2 (1/m^2).
-    """
-
-    element: np.ndarray
-    dofs: np.ndarray
-    n: np.ndarray
-    dn: np.ndarray
-    d2n: np.ndarray
-
-    def shape(self, derivative: int) -> np.ndarray:
-        return (self.n, self.dn, self.d2n)[derivative]
-
-
-def locate_on_rail(rail_x: np.ndarray, rail_phi: np.ndarray, x: np.ndarray,
-                   derivatives: bool = True) -> RailLocation:
-    """Vectorised ``ModalModel.rail_point``: the same element search and Timoshenko shape
-    functions for an array of positions x (m) on the rail nodes ``rail_x``
-    (``derivatives=False``: dn and d2n left as zeros, to save time)."""
-    x = np.asarray(x, dtype=float).ravel()
-    if np.any(~np.isfinite(x)) or np.any(x < rail_x[0]) or np.any(x > rail_x[-1]):
-        bad = x[~((x >= rail_x[0]) & (x <= rail_x[-1]))]
-        raise ValueError(f"rail position x = {float(bad[0])!r} m is outside the modelled track "
-                         f"[{rail_x[0]:g}, {rail_x[-1]:g}] m")
-    element = np.clip(np.searchsorted(rail_x, x, side="right") - 1, 0, rail_x.size - 2)
-    length = rail_x[element + 1] - rail_x[element]
-    xi = (x - rail_x[element]) / length
-    phi = rail_phi[element]
-    n, dn, _ = timoshenko_shape_functions(xi, length, phi)
-    d2n = timoshenko_shape_second_derivative(xi, length, phi) if derivatives else \
-        np.zeros_like(n)
-    dofs = 2 * element[:, None] + np.arange(4)[None, :]
-    return RailLocation(element, dofs, np.atleast_2d(n), np.atleast_2d(dn), np.atleast_2d(d2n))
-
-
-class ModalRail:
-    """Rail deflection of a ``ModalModel`` at many points at once (Eq. 16).
-
-    ``rows(loc)`` gives the complex modal rows N(x) P^wr (the paper's T of Eq. 19) with the
-    conjugate-pair weight not applied; a deflection is Re(sum_n weight_n row_n q_n) plus the
-    residual flexibility times the contact forces.
-    """
-
-    def __init__(self, model: ModalModel) -> None:
-        self.model = model
-        self.weight = np.asarray(model.weight, dtype=float)
-        self.eigenvalues = np.asarray(model.eigenvalues, dtype=complex)
-
-    def locate(self, x: np.ndarray, derivatives: bool = True) -> RailLocation:
-        return locate_on_rail(self.model.rail_x, self.model.rail_phi, x, derivatives)
-
-    def rows(self, loc: RailLocation, derivative: int = 0) -> np.ndarray:
-        """(P, m) complex rows of w (derivative 0), dw/dx (1) or d2w/dx2 (2)."""
-        return np.einsum("pd,pdm->pm", loc.shape(derivative), self.model.rail_shapes[loc.dofs])
-
-    def residual(self, a: RailLocation, b: RailLocation, derivative_a: int = 0,
-                 derivative_b: int = 0) -> np.ndarray:
-        """(Pa, Pb) residual flexibility between rail points (m/N), or its x-derivatives."""
-        block = self.model.rail_residual[a.dofs[:, :, None, None], b.dofs[None, None, :, :]]
-        return np.einsum("pd,pdqe,qe->pq", a.shape(derivative_a), block, b.shape(derivative_b))
-
-    def probe_residual(self, name: str, index: int, b: RailLocation, derivative_b: int = 0
-                       ) -> np.ndarray:
-        """(Pb,) residual flexibility between probe ``name[index]`` and rail points (m/N)."""
-        row = self.model.probe_residual[name][index]
-        return np.einsum("pd,pd->p", b.shape(derivative_b), row[b.dofs])

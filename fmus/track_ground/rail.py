@@ -1,0 +1,92 @@
+"""Rail interpolation of a modal model at many points at once (paper Eq. 16), vectorised.
+
+``locate_on_rail`` is ``ModalModel.rail_point`` for an array of positions (the same element
+search and Timoshenko shape functions), ``ModalRail`` the modal rows, residual flexibilities
+and probe residuals at located points (``ModalModel.rail_row``, ``residual_between`` and
+``probe_residual_to`` batched; tested equal). The track's time stepping and the monolithic
+reference use these: one call per quantity and step instead of one per point, which is what
+the track FMU's step costs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .elements import timoshenko_shape_functions, timoshenko_shape_second_derivative
+from .modal import ModalModel
+
+__all__ = ["RailLocation", "locate_on_rail", "ModalRail"]
+
+
+@dataclass(frozen=True)
+class RailLocation:
+    """Rail points located on the mesh: element, rail-dof rows and shape functions.
+
+    Attributes (P points): element (P,), dofs (P, 4) rows (w1, t1, w2, t2) of the rail-dof
+    vectors, n (P, 4) Nw, dn (P, 4) dNw/dx (1/m), d2n (P, 4) d2Nw/dx2 (1/m^2).
+    """
+
+    element: np.ndarray
+    dofs: np.ndarray
+    n: np.ndarray
+    dn: np.ndarray
+    d2n: np.ndarray
+
+    def shape(self, derivative: int) -> np.ndarray:
+        return (self.n, self.dn, self.d2n)[derivative]
+
+
+def locate_on_rail(rail_x: np.ndarray, rail_phi: np.ndarray, x: np.ndarray,
+                   derivatives: bool = True) -> RailLocation:
+    """Vectorised ``ModalModel.rail_point``: the same element search and Timoshenko shape
+    functions for an array of positions x (m) on the rail nodes ``rail_x``
+    (``derivatives=False``: dn and d2n left as zeros, to save time)."""
+    x = np.asarray(x, dtype=float).ravel()
+    if np.any(~np.isfinite(x)) or np.any(x < rail_x[0]) or np.any(x > rail_x[-1]):
+        bad = x[~((x >= rail_x[0]) & (x <= rail_x[-1]))]
+        raise ValueError(f"rail position x = {float(bad[0])!r} m is outside the modelled track "
+                         f"[{rail_x[0]:g}, {rail_x[-1]:g}] m")
+    element = np.clip(np.searchsorted(rail_x, x, side="right") - 1, 0, rail_x.size - 2)
+    length = rail_x[element + 1] - rail_x[element]
+    xi = (x - rail_x[element]) / length
+    phi = rail_phi[element]
+    n, dn, _ = timoshenko_shape_functions(xi, length, phi)
+    d2n = timoshenko_shape_second_derivative(xi, length, phi) if derivatives else \
+        np.zeros_like(n)
+    dofs = 2 * element[:, None] + np.arange(4)[None, :]
+    return RailLocation(element, dofs, np.atleast_2d(n), np.atleast_2d(dn), np.atleast_2d(d2n))
+
+
+class ModalRail:
+    """Rail deflection of a ``ModalModel`` at many points at once (Eq. 16).
+
+    ``rows(loc)`` gives the complex modal rows N(x) P^wr (the paper's T of Eq. 19) with the
+    conjugate-pair weight not applied; a deflection is Re(sum_n weight_n row_n q_n) plus the
+    residual flexibility times the contact forces.
+    """
+
+    def __init__(self, model: ModalModel) -> None:
+        self.model = model
+        self.weight = np.asarray(model.weight, dtype=float)
+        self.eigenvalues = np.asarray(model.eigenvalues, dtype=complex)
+
+    def locate(self, x: np.ndarray, derivatives: bool = True) -> RailLocation:
+        return locate_on_rail(self.model.rail_x, self.model.rail_phi, x, derivatives)
+
+    def rows(self, loc: RailLocation, derivative: int = 0) -> np.ndarray:
+        """(P, m) complex rows of w (derivative 0), dw/dx (1) or d2w/dx2 (2)."""
+        return np.einsum("pd,pdm->pm", loc.shape(derivative), self.model.rail_shapes[loc.dofs])
+
+    def residual(self, a: RailLocation, b: RailLocation, derivative_a: int = 0,
+                 derivative_b: int = 0) -> np.ndarray:
+        """(Pa, Pb) residual flexibility between rail points (m/N), or its x-derivatives."""
+        block = self.model.rail_residual[a.dofs[:, :, None, None], b.dofs[None, None, :, :]]
+        return np.einsum("pd,pdqe,qe->pq", a.shape(derivative_a), block, b.shape(derivative_b))
+
+    def probe_residual(self, name: str, index: int, b: RailLocation, derivative_b: int = 0
+                       ) -> np.ndarray:
+        """(Pb,) residual flexibility between probe ``name[index]`` and rail points (m/N)."""
+        row = self.model.probe_residual[name][index]
+        return np.einsum("pd,pd->p", b.shape(derivative_b), row[b.dofs])
