@@ -30,6 +30,9 @@ def _parse_settings(settings: tuple[str, ...]) -> dict[str, object]:
                 f"{name!r} is not a parameter of the modal model; choose from "
                 f"{', '.join(k for k in model_keys if k not in ('subsoil', 'bays'))}",
                 param_hint="--set")
+        if kinds[name] == "String":
+            values[name] = text
+            continue
         try:
             values[name] = int(text) if kinds[name] == "Integer" else float(text)
         except ValueError:

@@ -584,3 +584,21 @@ def test_precomputed_cache_is_what_the_fmu_loads(track_fmu, tmp_path):
         track.fmu.exitInitializationMode()
     assert f"loaded from {stored}" in "\n".join(message for _, message in FMU_LOG)
     assert list(cache.glob("*.npz")) == [stored]
+
+
+def test_modal_settings_from_the_fmu_parameters():
+    """The FMU's string soil_shifts (spaces or commas) and max_soil_modes reach
+    ModalParameters; the defaults give exactly ModalParameters() (same cache key); bad values
+    name the parameter."""
+    from fmus.track_ground.fmu_core import model_parameters
+    from fmus.track_ground.modal import ModalParameters
+    from fmus.track_ground.parameters import ParameterError
+
+    assert model_parameters({})[1] == ModalParameters()
+    modal = model_parameters({"soil_shifts": "1.2, 2 4", "max_soil_modes": 50})[1]
+    assert modal.soil_shifts == (1.2, 2.0, 4.0) and modal.max_soil_modes == 50
+    assert model_parameters({"soil_shifts": ""})[1].soil_shifts == ()
+    with pytest.raises(ParameterError, match="soil_shifts = '1.1 x'"):
+        model_parameters({"soil_shifts": "1.1 x"})
+    with pytest.raises(ParameterError, match=r"modal.soil_shifts\[1\] = -1.0"):
+        model_parameters({"soil_shifts": "1.1 -1"})

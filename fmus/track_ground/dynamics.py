@@ -12,10 +12,11 @@ uncoupled modal equation (Eq. 14 with a_n = 1), dq_n/dt = lambda_n q_n + g_n(t),
 (``exponential_step_coefficients``, ``quadratic_step_coefficient``): the step size limits only
 how well the interpolant follows the true load history, never the stability or the modal
 dynamics. The end-of-step load rate dg/dt and force rate dF/dt are the interpolants' slopes at
-the end, second-order accurate, so the probe accelerations q'' = lambda q' + dg/dt converge at
-second order too; a first-order rate (the mean over the last step) would need the modal state
-advanced for a linear load, since a rate that is not the derivative of the load the state
-followed gives the quasi-static pseudo-modes a spurious acceleration. The load position's
+the end, second-order accurate, so the probe accelerations q'' = lambda q' + dg/dt converge
+faster than with a linear load (whose mean rate is a first-order dg/dt). The rate must be the
+derivative of the very load the modal state followed: any other estimate gives the
+quasi-static pseudo-modes (|lambda| h >> 1, q ~ -g / lambda) a spurious acceleration of the
+size of the rate's error. The load position's
 motion within the step enters through g at the step ends; at 55.6 m/s and 0.1 ms steps the
 load moves 5.6 mm, 3 % of a rail element.
 

@@ -138,7 +138,16 @@ STUDY_PARAMETERS: tuple[StudyParameter, ...] = (
                    "static correction for the rest)"),
     StudyParameter("soil_cutoff", "Real", "Hz", ModalParameters().soil_cutoff,
                    "Fixed-interface subsoil modes below this frequency are kept in the soil's "
-                   "component mode synthesis; raise it when the 100-400 Hz response matters"),
+                   "component mode synthesis (at most max_soil_modes of them)"),
+    StudyParameter("max_soil_modes", "Integer", None, ModalParameters().max_soil_modes,
+                   "Upper bound on the fixed-interface subsoil modes; the soil cut-off is "
+                   "lowered to keep at most this many (soft ground)"),
+    StudyParameter("soil_shifts", "String", None,
+                   " ".join(f"{v:g}" for v in ModalParameters().soil_shifts),
+                   "Multiples of the soil cut-off at which the soil's dynamic response to the "
+                   "ballast loads enters the reduced model, separated by spaces or commas "
+                   "(empty: none); more shifts carry the soil above its cut-off more "
+                   "accurately at a cost in modes"),
     StudyParameter("irregularity", "String", None, "none",
                    "Vertical rail irregularity: 'none', 'default' (the profile shipped in the "
                    "FMU, 0-80 m, 6 mm peak) or the path of a CSV file (distance m, "
@@ -171,7 +180,19 @@ _STUDY = {p.name: p for p in STUDY_PARAMETERS}
 #: The FMU parameters that define the modal model (the others only read it).
 MODEL_PARAMETER_NAMES = ("subsoil", "embankment_modulus", "subsoil_modulus", "pad_stiffness",
                "pad_damping", "sleeper_mass", "ballast_modulus", "ballast_damping", "bays",
-               "modal_cutoff", "soil_cutoff")
+               "modal_cutoff", "soil_cutoff", "max_soil_modes", "soil_shifts")
+
+
+def _parse_shifts(text: Any) -> tuple[float, ...]:
+    """The ``soil_shifts`` FMU parameter ('1.1 1.5 2.2 3.5', commas allowed) as numbers."""
+    if not isinstance(text, str):
+        raise ParameterError(f"soil_shifts = {text!r}: must be a string of numbers separated "
+                             "by spaces or commas")
+    try:
+        return tuple(float(part) for part in text.replace(",", " ").split())
+    except ValueError:
+        raise ParameterError(f"soil_shifts = {text!r}: must be numbers (multiples of the soil "
+                             "cut-off) separated by spaces or commas") from None
 
 
 def default_values() -> dict[str, Any]:
@@ -210,7 +231,9 @@ def model_parameters(values: Mapping[str, Any]) -> tuple[TrackParameters, ModalP
                             damping=v["ballast_damping"]),
             subsoil=subsoil,
         )
-        modal = ModalParameters(cutoff=v["modal_cutoff"], soil_cutoff=v["soil_cutoff"])
+        modal = ModalParameters(cutoff=v["modal_cutoff"], soil_cutoff=v["soil_cutoff"],
+                                max_soil_modes=v["max_soil_modes"],
+                                soil_shifts=_parse_shifts(v["soil_shifts"]))
     except ParameterError as error:
         raise ParameterError(f"{error} (from the track FMU parameters)") from None
     return params, modal
