@@ -51,7 +51,7 @@ parameters = {{ speed = {speed!r}, first_wheel_position = {first} }}
 [[fmu]]
 name = "track"
 path = "{track}"
-parameters = {{ subsoil = "stiff", bays = 30, probe_sleeper = 15, \
+parameters = {{ subsoil = "{subsoil}", bays = 30, probe_sleeper = 15, \
 probe_rail_x = 9.75, probe_soil_x = 9.5, initial_speed = {speed!r}, \
 irregularity = "{irregularity}", cache_directory = "{cache}" }}
 
@@ -73,45 +73,49 @@ class ReferenceStudy:
         self._runs: dict = {}
 
     def case_file(self, irregularity: str = "default", step: float = 1e-4,
-                  interval: float | None = None, stop_time: float = STOP_TIME) -> Path:
-        """Write (once) and return the TOML case file."""
-        name = f"ci_{irregularity}_{step:g}_{interval or 0:g}_{stop_time:g}"
+                  interval: float | None = None, stop_time: float = STOP_TIME,
+                  subsoil: str = "stiff") -> Path:
+        """Write (once) and return the TOML case file (``subsoil``: 'stiff', or 'rigid' for
+        the same case on a rigid base)."""
+        name = f"ci_{subsoil}_{irregularity}_{step:g}_{interval or 0:g}_{stop_time:g}"
         path = self.folder / f"{name}.toml"
         if not path.exists():
             path.write_text(CASE.format(
                 stop=stop_time, step=step, vehicle=self.vehicle_fmu.as_posix(),
                 track=self.track_fmu.as_posix(), speed=SPEED, first=FIRST_WHEEL,
-                irregularity=irregularity, cache=self.cache.as_posix(),
+                irregularity=irregularity, cache=self.cache.as_posix(), subsoil=subsoil,
                 records=", ".join(f'"{r}"' for r in RECORDS),
                 interval=f"interval = {interval}\n" if interval else ""))
         return path
 
     def cosim(self, irregularity: str = "default", step: float = 1e-4,
-              interval: float | None = None):
+              interval: float | None = None, subsoil: str = "stiff"):
         """Co-simulation result (orchestrator Result) of the case, written to disk too."""
-        key = ("cosim", irregularity, step, interval)
+        key = ("cosim", irregularity, step, interval, subsoil)
         if key not in self._runs:
             from orchestrator.api import run_case
             from orchestrator.case import load_case
 
-            path = self.case_file(irregularity, step, interval)
+            path = self.case_file(irregularity, step, interval, subsoil=subsoil)
             self._runs[key] = run_case(load_case(path), output_dir=path.with_suffix(""))
         return self._runs[key]
 
-    def reference_case(self, irregularity: str = "default", step: float = 1e-4):
+    def reference_case(self, irregularity: str = "default", step: float = 1e-4,
+                       subsoil: str = "stiff"):
         from railcosim.reference import load_reference_case
 
-        return load_reference_case(self.case_file(irregularity, step))
+        return load_reference_case(self.case_file(irregularity, step, subsoil=subsoil))
 
     def monolithic(self, irregularity: str = "default", step: float = 1e-4,
-                   max_step: float = 5e-5, **changes):
+                   max_step: float = 5e-5, subsoil: str = "stiff", **changes):
         """Monolithic modal reference on the co-simulation's output grid (step)."""
-        key = ("monolithic", irregularity, step, max_step, tuple(sorted(changes.items())))
+        key = ("monolithic", irregularity, step, max_step, subsoil,
+               tuple(sorted(changes.items())))
         if key not in self._runs:
             from railcosim.reference import solve_monolithic
             from railcosim.reference.monolithic import MonolithicSettings
 
-            case = replace(self.reference_case(irregularity, step), **changes)
+            case = replace(self.reference_case(irregularity, step, subsoil), **changes)
             self._runs[key] = solve_monolithic(case, MonolithicSettings(max_step=max_step),
                                                write_mat=False)
         return self._runs[key]

@@ -14,17 +14,21 @@ QUANTITIES = ("peak_force", "rms_force[1]", "rms_force[2]", "dynamic_rms_force[1
               "dynamic_rms_force[2]", "peak_rail_displacement", "peak_sleeper_acceleration")
 
 
-@pytest.mark.parametrize("irregularity", ["default", "none"])
-def test_cosimulation_equals_monolithic_within_one_percent(reference_study, irregularity):
+@pytest.mark.parametrize("irregularity, subsoil",
+                         [("default", "stiff"), ("none", "stiff"), ("default", "rigid")])
+def test_cosimulation_equals_monolithic_within_one_percent(reference_study, irregularity,
+                                                           subsoil):
     """At the co-simulation's default-size step (1e-4 s), peak and RMS contact force (also
     the RMS about the mean, the dynamic part), peak rail displacement above the probe sleeper
     and peak probe-sleeper acceleration agree with the monolithic reference within 1 % (the
-    issue's figure). Measured: forces and displacement within 0.03 %, dynamic RMS within
-    0.24 %, sleeper acceleration within 0.4 % (README_reference.md). (The co-simulation
+    issue's figure), on the stiff CI case and on a rigid base (whose sharper sleeper response
+    missed the 1 % with the former first-order load rate: -1.24 %). Measured: forces and
+    displacement within 0.01 %, dynamic RMS within 0.14 %, sleeper acceleration within
+    0.72 % (docs/reference.md). (The co-simulation
     may have had to shrink a step or two, which adds output times; the comparison quantities
     do not need a common grid.)"""
-    cosim = reference_study.cosim(irregularity)
-    mono = reference_study.monolithic(irregularity)
+    cosim = reference_study.cosim(irregularity, subsoil=subsoil)
+    mono = reference_study.monolithic(irregularity, subsoil=subsoil)
     differences = relative_differences(summary(cosim, lead_in=LEAD_IN),
                                        summary(mono, lead_in=LEAD_IN))
     for name in QUANTITIES:
@@ -44,14 +48,16 @@ def test_irregularity_makes_the_forces_dynamic(reference_study):
 
 
 MINIMUM_ORDER = {
-    # second order in theory (first-order hold of the track's inputs, cubic Hermite rail in
-    # the vehicle, end-of-step inputs): measured 1.85-1.96
-    "vehicle.contact[1].force": 1.7,
-    "vehicle.contact[2].force": 1.7,
-    "track.probe.rail_at_sleeper.z": 1.7,
-    # the track FMU's probe acceleration takes the load rate as the mean over the last step,
-    # a first-order estimate of dg/dt at the step end: order >= 1 in theory, measured 1.5
-    "track.probe.sleeper.az": 1.2,
+    # second order in theory (end-of-step inputs, linear contact motion and quadratic load in
+    # the track, cubic Hermite rail in the vehicle): measured 2.04-2.21
+    "vehicle.contact[1].force": 1.8,
+    "vehicle.contact[2].force": 1.8,
+    "track.probe.rail_at_sleeper.z": 1.8,
+    # the track FMU's probe acceleration takes dg/dt as the slope of the quadratic load at the
+    # step end (second order where the load is smooth; the slope jumps of the rail
+    # interpolation at the rail nodes, which the FMU does not step to, cost accuracy there):
+    # measured 1.62 (1.51 with the former mean rate of the last step)
+    "track.probe.sleeper.az": 1.4,
 }
 
 
