@@ -19,6 +19,13 @@ counted). OpenBLAS runs single-threaded (OPENBLAS_NUM_THREADS=1, set before nump
 work and a dense eigen-solve took 50 times longer with 2 threads than with 1.
 
     python benchmarks/bench_coupled.py [--stop-time 0.4] [--newmark-steps 2e-5 1e-5 5e-6]
+                                       [--first-wheel 9.0023]
+
+The paper case starts the leading wheel at 9.0 m: at 200 km/h and outputs every 1e-4 s some
+outputs then fall exactly on a wheel's crossing of a rail node, where the FE model's moving
+load has a slope jump (Timoshenko interpolation) that excites rail modes far above the modal
+cut-off; the sleeper acceleration sampled there differs between the models by about 2 %.
+``--first-wheel 9.0023`` moves every crossing off the output grid.
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ LEAD_IN = 0.05
 FORCES = ("vehicle.contact[1].force", "vehicle.contact[2].force")
 
 
-def _case(work: Path, stop_time: float):
+def _case(work: Path, stop_time: float, first_wheel: float | None = None):
     from railcosim.fmubuild import build_project_fmu
     from railcosim.runcase import load_run_case
 
@@ -45,6 +52,10 @@ def _case(work: Path, stop_time: float):
     run_case = load_run_case("paper-stiff-irregular", fmu_paths=fmus)
     run_case.data["simulation"]["stop_time"] = stop_time
     run_case.data["output"]["progress"] = False
+    if first_wheel is not None:
+        for fmu in run_case.data["fmu"]:
+            if fmu["name"] == "vehicle":
+                fmu.setdefault("parameters", {})["first_wheel_position"] = first_wheel
     path = work / "paper_stiff_irregular.toml"
     path.write_text(run_case.toml())
     return path
@@ -139,6 +150,9 @@ def main() -> None:
                     help="max_step of the monolithic runs; the first is the reference")
     ap.add_argument("--newmark-steps", type=float, nargs="+", default=[2e-5, 1e-5, 5e-6],
                     help="Newmark steps; the last (finest) is the unreduced reference")
+    ap.add_argument("--first-wheel", type=float, default=None,
+                    help="start position of the leading wheel, m (default: the paper case's "
+                    "9.0 m, where outputs fall on the wheels' rail-node crossings)")
     ap.add_argument("--blas-threads", default="1")
     ap.add_argument("--work-dir", type=Path, default=None)
     args = ap.parse_args()
@@ -148,7 +162,7 @@ def main() -> None:
 
     work = args.work_dir or Path(tempfile.mkdtemp(prefix="bench_coupled_"))
     work.mkdir(parents=True, exist_ok=True)
-    case_file = _case(work, args.stop_time)
+    case_file = _case(work, args.stop_time, args.first_wheel)
 
     from railcosim.reference import load_reference_case
     from railcosim.reference.monolithic import load_model
