@@ -1,9 +1,10 @@
 """Benchmark: assembly and complex modal reduction of the paper's track-ground mesh.
 
-For the paper case (100 bays, stiff and soft subsoil) prints: free dofs, soil modes, Krylov
-vectors, real modes below the cut-off, modes entering the complex eigen-solve, assembly time,
-cold reduction time (cache empty), cached load time, and the peak resident memory of the
-process that did it. Each case runs in its own process so that the peak memory is its own.
+For the paper case (100 bays, stiff and soft subsoil) prints: free dofs, soil modes, soil cut-
+off used, Krylov and shifted soil vectors ('kryl'), real modes below the cut-off, modes
+entering the complex eigen-solve, assembly time, cold reduction time (cache empty), cached load
+time, and the peak resident memory of the process that did it. Each case runs in its own
+process so that the peak memory is its own.
 
 Targets (issue 2, this 2-core machine): cold reduction <= 60 s, cached <= 1 s, peak <= 4 GB.
 
