@@ -109,7 +109,13 @@ _PAPER: dict[str, Any] = {
             "subsoil": "stiff", "bays": 100, "irregularity": "default",
             "probe_sleeper": 30, "probe_rail_x": 19.5, "probe_soil_x": 19.175,
         }},
-        {"name": "vehicle", "parameters": {"speed": PAPER_SPEED, "first_wheel_position": 9.0}},
+        # 9.0023 m, not 9.0: at 55.556 m/s and outputs every 1e-4 s a start at 9.0 m puts a
+        # wheel exactly on a rail node (a sleeper) at some output times, where the rail slope
+        # and rail_vz jump and the sleeper acceleration of the modal and the FE model differ
+        # by 1-2 % (the FE moving load's slope jump there excites rail modes far above the
+        # modal cut-off; docs/reference.md); 2.3 mm later every crossing falls between outputs
+        {"name": "vehicle", "parameters": {"speed": PAPER_SPEED,
+                                           "first_wheel_position": 9.0023}},
     ],
     "output": {"interval": 1.0e-4, "variables": list(REQUIRED_RECORDS), "mat": True,
                "progress": True},

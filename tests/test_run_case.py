@@ -170,7 +170,7 @@ def test_toml_numbers_read_back_exactly(value):
     ('[[fmu]]\nname = "track"\nparameters = { probe_sleeper = 101 }\n',
      ["sleeper index = 101: must be an integer in 1..100"]),
     ("[simulation]\nstop_time = 2.0\n",
-     ["the wheels run over [6.1, 120.111] m", "must lie on the modelled track [0, 65] m"]),
+     ["the wheels run over [6.1023, 120.113] m", "must lie on the modelled track [0, 65] m"]),
     ('[[fmu]]\nname = "vehicle"\nparameters = { primary_stiffness = 0.0 }\n',
      ["parameters.primary_stiffness = 0.0", "must be > 0"]),
 ])
