@@ -104,6 +104,7 @@ class MasterSnapshot:
     values: np.ndarray
     magnitude: np.ndarray
     accelerator: object
+    realign: bool = False
 
 
 class Master:
@@ -180,6 +181,7 @@ class Master:
         self.step_size = exact(step_control.initial_step or step_control.max_step)
         self.step_index = 0
         self._clean_steps = 0
+        self._realign = False  # a grown step waits to end on its own grid (see _align)
         self._previous_step: Fraction | None = None
         self._history: deque[tuple[float, np.ndarray]] = deque(maxlen=3)
         self.values = np.zeros(len(self._sources))
@@ -384,6 +386,21 @@ class Master:
             stop = min(stop, self.start_time + k * self.output_interval)
         return stop
 
+    def _align(self, h: Fraction) -> Fraction:
+        """h, shortened so that the step ends on the grid of multiples of the current step
+        size from the last output time (the start time without an output interval): after a
+        rejection has halved the step and it has grown back, the communication points return
+        to the nominal grid instead of staying shifted by the smaller step (a shifted grid
+        samples every later output at other times than a run without the rejection)."""
+        origin = self.start_time
+        if self.output_interval is not None:
+            origin += (self.time - self.start_time) // self.output_interval * self.output_interval
+        offset = (self.time - origin) % self.step_size
+        if not offset:
+            self._realign = False
+            return h
+        return min(h, self.step_size - offset)
+
     def _clip(self, h: Fraction, stop: Fraction) -> Fraction:
         remaining = stop - self.time
         if remaining <= h:
@@ -402,9 +419,10 @@ class Master:
                              f"(stop time {float(self.stop_time)} s)")
         stop = self._next_stop(until)
         t = self.time
+        h = self._align(self.step_size) if self._realign else self.step_size
         if self.settings.coupling == "explicit":
-            return self._advance_explicit(t, self._clip(self.step_size, stop))
-        h = self._clip(self.step_size, stop)
+            return self._advance_explicit(t, self._clip(h, stop))
+        h = self._clip(h, stop)
         if self._previous_step is not None and h != self._previous_step:
             self.accelerator.forget()  # the interface Jacobian depends on the step size
         states = self._save_states()
@@ -460,6 +478,7 @@ class Master:
             ):
                 self.step_size = min(self.step_size * self._growth, self._max_step)
                 self._clean_steps = 0
+                self._realign = True
         return StepStats(self.step_index, float(self.time), float(h), iterations, total,
                          residual, rejections, discards)
 
@@ -478,7 +497,8 @@ class Master:
             step_index=self.step_index, clean_steps=self._clean_steps,
             previous_step=self._previous_step,
             history=[(t, v.copy()) for t, v in self._history], values=self.values.copy(),
-            magnitude=self._magnitude.copy(), accelerator=self.accelerator.snapshot())
+            magnitude=self._magnitude.copy(), accelerator=self.accelerator.snapshot(),
+            realign=self._realign)
 
     def restore_state(self, snapshot: MasterSnapshot) -> None:
         """Go back to a snapshot (it stays valid and can be restored again)."""
@@ -488,6 +508,7 @@ class Master:
         self.step_index = snapshot.step_index
         self._clean_steps = snapshot.clean_steps
         self._previous_step = snapshot.previous_step
+        self._realign = snapshot.realign
         self._history = deque(((t, v.copy()) for t, v in snapshot.history), maxlen=3)
         self.values = snapshot.values.copy()
         self._magnitude = snapshot.magnitude.copy()

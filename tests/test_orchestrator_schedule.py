@@ -146,11 +146,12 @@ def test_discard_rejects_restores_and_shrinks_then_grows_back():
     # inside (0.5, 0.6] no step is longer than 0.025; after 4 clean steps the step doubles
     inside = [s.step_size for s in all_stats if 0.5 < s.time <= 0.6 + 1e-12]
     assert max(inside) == 0.025
-    # 0.025 from 0.5 on, 0.05 after the 4th clean step (t = 0.625), 0.1 after 4 more
-    # (t = 0.825), the last step clipped to the end time
+    # 0.025 from 0.5 on, 0.05 after the 4th clean step (t = 0.625), whose first step is
+    # shortened to 0.025 so that the steps end on multiples of 0.05 again; 0.1 after 4 more
+    # (t = 0.8, on the 0.1 grid), and the run ends on the nominal grid, 0.9 and 1.0
     after = [(round(s.time - s.step_size, 12), s.step_size) for s in all_stats if s.time > 0.6]
-    expected = [(0.6, 0.025), (0.625, 0.05), (0.675, 0.05), (0.725, 0.05), (0.775, 0.05),
-                (0.825, 0.1), (0.925, 0.075)]
+    expected = [(0.6, 0.025), (0.625, 0.025), (0.65, 0.05), (0.7, 0.05), (0.75, 0.05),
+                (0.8, 0.1), (0.9, 0.1)]
     # flat lists: pytest >= 9.2 refuses approx on nested structures
     assert [v for pair in after for v in pair] == pytest.approx(
         [v for pair in expected for v in pair])
