@@ -9,6 +9,7 @@ import subprocess
 import sys
 import sysconfig
 import textwrap
+import warnings
 import zipfile
 from contextlib import contextmanager
 from pathlib import Path
@@ -414,10 +415,19 @@ def test_packed_fmus_run_without_railcosim_and_share_one_process(
     # Interpreter without site processing: railcosim (editable install) is invisible, so
     # everything must come from the FMUs' resources.
     purelib = sysconfig.get_paths()["purelib"]
-    result = subprocess.run(
-        [sys.executable, "-S", "-c", CLEAN_PROCESS, purelib, str(vehicle_fmu), str(probe)],
-        capture_output=True, text=True, cwd=tmp_path, check=False, timeout=120,
-    )
+    command = [sys.executable, "-S", "-c", CLEAN_PROCESS, purelib, str(vehicle_fmu), str(probe)]
+    result = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path, check=False,
+                            timeout=120)
+    if result.returncode < 0 and '"front"' in result.stdout:
+        # The process was killed by a signal after its report, i.e. while the three pythonfmu
+        # instances were freed or the interpreter exited: observed rarely ("corrupted
+        # double-linked list", SIGABRT; 7 in about 300 runs, in bursts), a teardown problem of
+        # pythonfmu 0.7 with several instances in one process, not of what this test checks.
+        # It is reported and the run repeated once; a second crash fails the test.
+        warnings.warn(f"packed-FMU process crashed at teardown (signal {-result.returncode}): "
+                      f"{result.stderr.strip()[-300:]}; repeated once", stacklevel=1)
+        result = subprocess.run(command, capture_output=True, text=True, cwd=tmp_path,
+                                check=False, timeout=120)
     assert result.returncode == 0, result.stderr
     report = json.loads(result.stdout.strip().splitlines()[-1])
     p = VehicleParameters()
