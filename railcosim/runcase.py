@@ -121,14 +121,15 @@ _PAPER: dict[str, Any] = {
                "progress": True},
 }
 
-# CI size: 30 bays (19.5 m), probes at sleeper 15 (9.425 m), wheels from 5.5 m and 2.6 m to
-# 14.4 m and 11.5 m, so both pass sleeper 15 and stay 2.6 m or more from the track ends.
+# CI size: 30 bays (19.5 m), probes at sleeper 15 (9.425 m), wheels from 5.5023 m and 2.6023 m
+# to 14.4 m and 11.5 m, so both pass sleeper 15 and stay 2.6 m or more from the track ends (the
+# 2.3 mm past 5.5 m keep the rail-node crossings off the output times, as in the paper case).
 _CI: dict[str, Any] = {
     "simulation": {"stop_time": 0.16},
     "fmu": [
         {"name": "track", "parameters": {"bays": 30, "probe_sleeper": 15,
                                          "probe_rail_x": 9.75, "probe_soil_x": 9.425}},
-        {"name": "vehicle", "parameters": {"first_wheel_position": 5.5}},
+        {"name": "vehicle", "parameters": {"first_wheel_position": 5.5023}},
     ],
 }
 
