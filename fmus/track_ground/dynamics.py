@@ -104,7 +104,6 @@ class MovingLoadTrack:
     def __init__(self, model: ModalModel, probes: dict[str, np.ndarray] | None = None) -> None:
         self.model = model
         self.rail = ModalRail(model)
-        self._weight = np.asarray(model.weight, dtype=float)
         self._step_cache: dict[float, tuple[np.ndarray, ...]] = {}
         self.probe_points: dict[str, np.ndarray] = {}
         # all probe points stacked, group by group: weighted modal rows (k, m) and residual
@@ -131,7 +130,7 @@ class MovingLoadTrack:
                 group_residual = model.probe_residual[name][idx]
             start = sum(r.shape[0] for r in rows)
             self._probe_slices[name] = slice(start, start + group_rows.shape[0])
-            rows.append(group_rows * self._weight)
+            rows.append(group_rows * self.rail.weight)
             residual.append(np.asarray(group_residual, dtype=float))
         m, n_rail = model.n_modes, model.rail_residual.shape[0]
         self._probe_rows = np.vstack(rows) if rows else np.zeros((0, m), dtype=complex)
@@ -168,7 +167,7 @@ class MovingLoadTrack:
         lam = self.model.eigenvalues
         qdot = lam * state.q + state.modal_load
         qddot = lam * qdot + state.modal_load_rate
-        w = self._weight
+        w = self.rail.weight
         wq = w * state.q
         wqdot = w * qdot
         flex = self.rail.residual(loc, loc)

@@ -36,8 +36,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from .assembly import TrackSystem
-from .elements import timoshenko_shape_functions, timoshenko_shape_second_derivative
 from .parameters import ParameterError, _check
+from .rail import locate_on_rail, rail_shear_ratios
 
 __all__ = [
     "ModalParameters",
@@ -297,18 +297,9 @@ class ModalModel:
 
     def rail_point(self, x: float) -> RailPoint:
         """Locate x on the rail (Eq. 16); x outside [0, track length] is an error."""
-        xs = self.rail_x
-        if not (np.isfinite(x) and xs[0] <= x <= xs[-1]):
-            raise ValueError(f"rail position x = {x!r} m is outside the modelled track "
-                             f"[{xs[0]:g}, {xs[-1]:g}] m")
-        e = int(np.clip(np.searchsorted(xs, x, side="right") - 1, 0, xs.size - 2))
-        L = xs[e + 1] - xs[e]
-        xi = (x - xs[e]) / L
-        phi = self.rail_phi[e]
-        nw, dnw, _ = timoshenko_shape_functions(xi, L, phi)
-        d2 = timoshenko_shape_second_derivative(xi, L, phi)
-        return RailPoint(x=float(x), element=e, dofs=np.arange(2 * e, 2 * e + 4), n=nw,
-                         dn=dnw, d2n=d2)
+        loc = locate_on_rail(self.rail_x, self.rail_phi, np.array([x], dtype=float))
+        return RailPoint(x=float(x), element=int(loc.element[0]), dofs=loc.dofs[0], n=loc.n[0],
+                         dn=loc.dn[0], d2n=loc.d2n[0])
 
     def rail_row(self, point: RailPoint, derivative: int = 0) -> np.ndarray:
         """(m,) complex modal row of the rail deflection (or its x-derivative) at a point."""
@@ -383,7 +374,8 @@ def quadratic_step_coefficient(eigenvalues: np.ndarray, h: float) -> np.ndarray:
     z = np.asarray(eigenvalues, dtype=complex) * h
     small = np.abs(z) < 0.1
     zs = np.where(small, 1.0, z)
-    closed = (2 * (np.exp(zs) - 1 - zs - zs * zs / 2) / zs - (np.exp(zs) - 1 - zs)) / (zs * zs)
+    em1 = np.expm1(zs)
+    closed = (2 * (em1 - zs - zs * zs / 2) / zs - (em1 - zs)) / (zs * zs)
     series = np.zeros_like(z)
     term = np.ones_like(z)
     factorial = 6.0
@@ -732,9 +724,7 @@ def reduce(system: TrackSystem, modal: ModalParameters | None = None, *,
         for k, (op, _) in probes.items():
             probe_residual[k] = np.asarray(op @ resid_cols)
 
-    r = system.params.rail
-    lengths = np.diff(mesh.rail_x)
-    rail_phi = 12.0 * r.bending_stiffness / (r.shear_stiffness * lengths**2)
+    rail_phi = rail_shear_ratios(system.params.rail, mesh.rail_x)
     return ModalModel(eigenvalues=lam_k, weight=weight, rail_x=mesh.rail_x.copy(),
                       rail_phi=rail_phi, rail_shapes=rail_shapes, rail_residual=rail_residual,
                       probe_shapes=probe_shapes, probe_residual=probe_residual, probe_x=probe_x,

@@ -1,9 +1,10 @@
 """Rail interpolation of a modal model at many points at once (paper Eq. 16), vectorised.
 
-``locate_on_rail`` is ``ModalModel.rail_point`` for an array of positions (the same element
-search and Timoshenko shape functions), ``ModalRail`` the modal rows, residual flexibilities
-and probe residuals at located points (``ModalModel.rail_row``, ``residual_between`` and
-``probe_residual_to`` batched; tested equal). The track's time stepping and the monolithic
+``locate_on_rail`` is the one element search and Timoshenko interpolation of the rail, for an
+array of positions (``ModalModel.rail_point`` and ``receptance.rail_load_vector`` are its
+single-point uses), ``ModalRail`` the modal rows, residual flexibilities and probe residuals
+at located points (``ModalModel.rail_row``, ``residual_between`` and ``probe_residual_to``
+batched; tested equal). The track's time stepping and the monolithic
 reference use these: one call per quantity and step instead of one per point, which is what
 the track FMU's step costs.
 """
@@ -11,13 +12,22 @@ the track FMU's step costs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .elements import timoshenko_shape_functions, timoshenko_shape_second_derivative
-from .modal import ModalModel
 
-__all__ = ["RailLocation", "locate_on_rail", "ModalRail"]
+if TYPE_CHECKING:  # modal.py imports this module
+    from .modal import ModalModel
+    from .parameters import RailParameters
+
+__all__ = ["RailLocation", "locate_on_rail", "rail_shear_ratios", "ModalRail"]
+
+
+def rail_shear_ratios(rail: RailParameters, rail_x: np.ndarray) -> np.ndarray:
+    """phi = 12 E I / (kappa G A L^2) of each rail element between the nodes ``rail_x`` (m)."""
+    return 12.0 * rail.bending_stiffness / (rail.shear_stiffness * np.diff(rail_x) ** 2)
 
 
 @dataclass(frozen=True)
@@ -40,9 +50,9 @@ class RailLocation:
 
 def locate_on_rail(rail_x: np.ndarray, rail_phi: np.ndarray, x: np.ndarray,
                    derivatives: bool = True) -> RailLocation:
-    """Vectorised ``ModalModel.rail_point``: the same element search and Timoshenko shape
-    functions for an array of positions x (m) on the rail nodes ``rail_x``
-    (``derivatives=False``: dn and d2n left as zeros, to save time)."""
+    """Element search and Timoshenko shape functions for an array of positions x (m) on the
+    rail nodes ``rail_x`` with the elements' ``rail_phi`` (``rail_shear_ratios``);
+    ``derivatives=False``: d2n left as zeros, to save time."""
     x = np.asarray(x, dtype=float).ravel()
     if np.any(~np.isfinite(x)) or np.any(x < rail_x[0]) or np.any(x > rail_x[-1]):
         bad = x[~((x >= rail_x[0]) & (x <= rail_x[-1]))]

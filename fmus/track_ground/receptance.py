@@ -13,8 +13,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from .assembly import TrackSystem
-from .elements import timoshenko_shape_functions
 from .modal import ModalModel
+from .rail import locate_on_rail, rail_shear_ratios
 
 __all__ = ["rail_load_vector", "unreduced_receptance", "modal_receptance", "receptance_table"]
 
@@ -24,15 +24,9 @@ def rail_load_vector(system: TrackSystem, x: float) -> np.ndarray:
     N(x)^T on the w, theta dofs of the element containing x. Its transpose also reads the
     rail deflection w(x) from a free-dof displacement vector."""
     mesh = system.mesh
-    xs = mesh.rail_x
-    if not (np.isfinite(x) and xs[0] <= x <= xs[-1]):
-        raise ValueError(f"rail position x = {x!r} m is outside the modelled track "
-                         f"[{xs[0]:g}, {xs[-1]:g}] m")
-    e = int(np.clip(np.searchsorted(xs, x, side="right") - 1, 0, xs.size - 2))
-    L = xs[e + 1] - xs[e]
-    r = system.params.rail
-    phi = 12.0 * r.bending_stiffness / (r.shear_stiffness * L * L)
-    nw, _, _ = timoshenko_shape_functions((x - xs[e]) / L, L, phi)
+    loc = locate_on_rail(mesh.rail_x, rail_shear_ratios(system.params.rail, mesh.rail_x),
+                         np.array([x], dtype=float), derivatives=False)
+    e, nw = int(loc.element[0]), loc.n[0]
     full = np.array([mesh.rail_w[e], mesh.rail_theta[e], mesh.rail_w[e + 1],
                      mesh.rail_theta[e + 1]])
     f = np.zeros(system.n_dofs)

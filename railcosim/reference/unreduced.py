@@ -34,6 +34,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from fmus.track_ground.assembly import TrackSystem, assemble
+from fmus.track_ground.rail import rail_shear_ratios
 
 from .case import ReferenceCase, output_times
 from .coupling import ContactLaw, VehicleMatrices, locate_on_rail
@@ -85,10 +86,8 @@ class RailLoads:
     def __init__(self, system: TrackSystem) -> None:
         self.system = system
         mesh = system.mesh
-        r = system.params.rail
-        lengths = np.diff(mesh.rail_x)
         self.rail_x = mesh.rail_x
-        self.rail_phi = 12.0 * r.bending_stiffness / (r.shear_stiffness * lengths**2)
+        self.rail_phi = rail_shear_ratios(system.params.rail, mesh.rail_x)
         w_free, t_free = system.rail_dofs()
         self.free_of_rail_dof = np.empty(2 * mesh.rail_x.size, dtype=int)
         self.free_of_rail_dof[0::2], self.free_of_rail_dof[1::2] = w_free, t_free
