@@ -137,3 +137,29 @@ def test_harmonic_steady_state_equals_the_unreduced_receptance(ci_track, frequen
     # the probe velocity (modal part plus the static correction's dF/dt term) is i omega z
     velocity = fitted_phasor(t, v[-window:], omega) / (-1j * amplitude)
     assert abs(velocity / (1j * omega * measured) - 1) < 0.01
+
+
+@pytest.mark.parametrize("lam", [-3 + 2000j, -0.5 + 10j, -5e4 + 0j, -1e6 + 3e5j, 1e-3j])
+def test_step_coefficients_integrate_a_quadratic_load_exactly(lam):
+    """q(h) = E q0 + c0 g(0) + c1 g(h) + c2 c for g(s) = a + b s + c s^2: the three load terms
+    against the variation-of-constants integral int_0^h exp(lambda (h - s)) g(s) ds by adaptive
+    quadrature (scipy quad, its own accuracy about 1e-12 relative), for slow, lightly damped,
+    stiff real and stiff complex modes at h = 1e-4 s (|lambda h| from 1e-7 to 100: both the
+    series and the closed form of the coefficients). Tolerance 1e-10: the closed form of the
+    linear coefficients loses up to eps / |z|^2 ~ 1e-10 just above their series threshold
+    |z| = 1e-3 (measured 7e-12 at lambda = -0.5 + 10i; the others 1e-15 or better)."""
+    from scipy.integrate import quad
+
+    from fmus.track_ground.modal import (
+        exponential_step_coefficients,
+        quadratic_step_coefficient,
+    )
+
+    h, a, b, c = 1e-4, 2.0, -3e3, 5e7
+    E, c0, c1 = exponential_step_coefficients(np.array([lam]), h)
+    c2 = quadratic_step_coefficient(np.array([lam]), h)
+    modal = (c0 * a + c1 * (a + b * h + c * h * h) + c2 * c)[0]
+    kernel = lambda s, part: getattr(np.exp(lam * (h - s)) * (a + b * s + c * s * s), part)  # noqa: E731
+    exact = complex(quad(kernel, 0, h, args=("real",), epsabs=0, epsrel=1e-13, limit=200)[0],
+                    quad(kernel, 0, h, args=("imag",), epsabs=0, epsrel=1e-13, limit=200)[0])
+    assert abs(modal - exact) <= 1e-10 * abs(exact)
