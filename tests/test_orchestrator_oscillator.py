@@ -74,6 +74,7 @@ def test_explicit_coupling_at_the_same_step_diverges(oscillator_fmus, scheme, or
     assert relative_error(result, STIFF) > 1e3
 
 
+@pytest.mark.slow
 def test_coupling_error_is_second_order_in_the_step(oscillator_fmus):
     # both modes excited (released at x1 = x2 = 1 m) and a softer coupling (kc = 1e5 N/m) so
     # that the coupling mode is resolved at these steps: the error is then the interface

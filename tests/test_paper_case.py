@@ -19,6 +19,9 @@ from click.testing import CliRunner
 
 from railcosim.simulate import load_run_output
 
+# slow: the ci_figures fixture runs three CI-size paper runs
+pytestmark = pytest.mark.slow
+
 STATIC_WHEEL_LOAD = 18250.0 / 2 * 9.81  # N, Table 1: P0 = 18.25 t per axle, half per wheel
 OUTPUT_TIMES = 1601  # 0 ... 0.16 s every 1e-4 s
 

@@ -12,6 +12,9 @@ from click.testing import CliRunner
 from orchestrator.recording import read_csv_result
 from railcosim.cli import main
 
+# slow: reference solver runs through the CLI
+pytestmark = pytest.mark.slow
+
 
 def _header(path):
     with open(path, newline="") as f:

@@ -10,6 +10,9 @@ from reference_support import LEAD_IN
 
 from railcosim.reference.metrics import relative_differences, series_error, summary
 
+# slow: co-simulation runs of the CI case at several steps (minutes)
+pytestmark = pytest.mark.slow
+
 QUANTITIES = ("peak_force", "rms_force[1]", "rms_force[2]", "dynamic_rms_force[1]",
               "dynamic_rms_force[2]", "peak_rail_displacement", "peak_sleeper_acceleration")
 

@@ -15,6 +15,9 @@ from railcosim.reference.coupling import ModalRail
 from railcosim.reference.metrics import series_error
 from railcosim.reference.monolithic import MonolithicSettings, MonolithicSolver
 
+# slow: monolithic Radau runs of the CI case
+pytestmark = pytest.mark.slow
+
 SPEED = 200.0 / 3.6
 
 

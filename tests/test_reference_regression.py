@@ -11,6 +11,9 @@ import pytest
 
 from orchestrator.recording import read_csv_result
 
+# slow: both reference solvers on the CI case
+pytestmark = pytest.mark.slow
+
 DATA = Path(__file__).parent / "data" / "reference"
 
 

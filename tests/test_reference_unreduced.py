@@ -26,6 +26,9 @@ from railcosim.reference.metrics import relative_differences, series_error, summ
 from railcosim.reference.monolithic import MonolithicSettings, MonolithicSolver
 from railcosim.reference.unreduced import RailLoads, UnreducedSettings, UnreducedSolver
 
+# slow: unreduced Newmark runs of the CI case
+pytestmark = pytest.mark.slow
+
 QUANTITIES = ("peak_force", "rms_force[1]", "rms_force[2]", "peak_rail_displacement",
               "peak_sleeper_acceleration")
 

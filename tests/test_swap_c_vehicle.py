@@ -276,6 +276,7 @@ def _static_rail_deflection(track_fmu: Path, cache_dir: Path, force: float) -> f
         track.free()
 
 
+@pytest.mark.slow
 def test_swap_c_vehicle_carries_its_static_wheel_load_on_the_track(
         c_vehicle_fmu: Path, single_contact_fmus: dict[str, Path], swap_cache_dir: Path) -> None:
     result = _couple(c_vehicle_fmu, single_contact_fmus["track"], swap_cache_dir, 0.0, 0.01)
@@ -295,6 +296,7 @@ def test_swap_c_vehicle_carries_its_static_wheel_load_on_the_track(
     assert len(steps["residual"]) == 100
 
 
+@pytest.mark.slow
 def test_swap_c_vehicle_for_the_pythonfmu_vehicle_gives_the_same_run(
         c_vehicle_fmu: Path, single_contact_fmus: dict[str, Path], swap_cache_dir: Path) -> None:
     # 0.03 s at 200 km/h: 1.7 m over the sleepers from a static start, a dynamic run

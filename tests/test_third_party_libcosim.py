@@ -31,7 +31,8 @@ from orchestrator.api import run_case
 from orchestrator.case import load_case
 from railcosim.system_structure import describe_case, write_osp, write_ssp
 
-pytestmark = pytest.mark.usefixtures("host_modal_cache")
+# slow: libcosim runs at 1e-5 s
+pytestmark = [pytest.mark.usefixtures("host_modal_cache"), pytest.mark.slow]
 
 FIXED_STEP = 1e-5
 """libcosim step of the comparison, s."""

@@ -82,6 +82,7 @@ def test_track_fmu_under_a_constant_force_moving_along_the_track(track_fmu, ci_t
     assert 3e-4 < min(statics) and max(statics) < 5e-4  # about 0.4 mm on a rigid base
 
 
+@pytest.mark.slow
 def test_vehicle_fmu_on_a_rigid_rail_that_is_raised_by_one_millimetre(vehicle_fmu):
     """Both wheels on a rigid rail (inputs rail_z, rail_vz from a table) that rises smoothly
     by 1 mm between 0.1 and 0.3 s: the wheel loads start at and return to the static load

@@ -90,6 +90,7 @@ def fitted_phasor(t: np.ndarray, y: np.ndarray, omega: float) -> complex:
 @pytest.mark.parametrize(("frequency", "step", "duration", "window_periods"),
                          [(50.0, 2e-4, 0.5, 2), (200.0, 1e-4, 0.15, 10),
                           (800.0, 2.5e-5, 0.1, 20)])
+@pytest.mark.slow
 def test_harmonic_steady_state_equals_the_unreduced_receptance(ci_track, frequency, step,
                                                                duration, window_periods):
     """A fixed force F sin(omega t) gives rail_z = |H| F sin(omega t + arg H) once the start

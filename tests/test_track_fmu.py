@@ -239,6 +239,7 @@ def test_initial_outputs_are_the_unreduced_static_deflection(track_fmu, ci_track
     assert abs(after["probe.sleeper.vz"]) < 1e-12  # at rest
 
 
+@pytest.mark.slow
 def test_constant_force_moving_slowly_follows_the_unreduced_static_deflection(track_fmu,
                                                                               ci_track):
     """A 100 kN force moving at 2 m/s over the middle of the track (8-11 m, 4.6 bays) gives
@@ -271,6 +272,7 @@ def test_constant_force_moving_slowly_follows_the_unreduced_static_deflection(tr
     assert (max(deflections) - min(deflections)) / max(deflections) > 0.01
 
 
+@pytest.mark.slow
 def test_step_size_independence_of_a_moving_bogie(track_fmu, ci_track):
     """Two 89.5 kN wheels at 200 km/h over sleeper 15: peaks of rail_z under the leading wheel
     and of the rail above sleeper 15 agree within 0.5 % between steps of 1e-4 s and 2.5e-5 s,

@@ -128,6 +128,7 @@ def test_truncation_error_falls_as_the_cutoff_rises(rigid30):
     assert errs[0] > errs[1] > errs[2]
 
 
+@pytest.mark.slow
 def test_soil_receptance_bands(stiff30, capsys):
     """With soil the modal model is within 1 % below 0.8 soil_cutoff and between 4 soil_cutoff
     and cutoff/2, and within 1.5 % in between, where the soil's fixed-interface modes are cut
@@ -152,6 +153,7 @@ def test_soil_receptance_bands(stiff30, capsys):
               f"(soil_cutoff {mp.soil_cutoff:.0f} Hz, {model.n_real_modes} real modes)")
 
 
+@pytest.mark.slow
 def test_shifted_soil_vectors_carry_the_soil_above_its_cutoff(stiff30):
     """The band 100-400 Hz above the soil cut-off: plain Craig-Bampton with one block of
     inertia-relief vectors (the former default) errs by tens of per cent there (measured
@@ -170,6 +172,7 @@ def test_shifted_soil_vectors_carry_the_soil_above_its_cutoff(stiff30):
     assert model.n_soil_krylov == 2 * 30 * len(ModalParameters().soil_shifts)
 
 
+@pytest.mark.slow
 def test_soil_error_falls_as_the_soil_cutoff_rises(stiff30):
     p, system, model = stiff30
     plain = reduce(system, ModalParameters(soil_shifts=()))

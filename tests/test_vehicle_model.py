@@ -330,6 +330,7 @@ def test_internal_integration_converges_with_fourth_order():
 
 
 # ------------------------------------------------------------------ loss of contact
+@pytest.mark.slow
 def test_rail_dropping_away_loses_contact_and_the_wheel_lands_again():
     # One wheel under its sprung mass; the rail drops at 0.5 m/s for 5 ms (2.5 mm), faster
     # than the wheel (max. downward acceleration P/m_u ~ 87 m/s^2) can follow. The Hertz
