@@ -44,8 +44,8 @@ FORCES = ("vehicle.contact[1].force", "vehicle.contact[2].force")
 
 
 def _case(work: Path, stop_time: float, first_wheel: float | None = None):
-    from railcosim.fmubuild import build_project_fmu
-    from railcosim.runcase import load_run_case
+    from railcosim.build.fmubuild import build_project_fmu
+    from railcosim.config import load_run_case
 
     fmus = {"vehicle": build_project_fmu("vehicle", work),
             "track": build_project_fmu("track_ground", work)}

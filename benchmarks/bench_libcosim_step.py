@@ -36,8 +36,8 @@ def main(steps: tuple[float, ...]) -> None:
     from fmus.track_ground.fmu_core import load_modal_model, model_parameters
     from orchestrator.api import run_case
     from orchestrator.case import load_case
-    from railcosim.fmubuild import build_project_fmu
-    from railcosim.system_structure import describe_case, write_osp
+    from orchestrator.ssp import describe_case, write_osp
+    from railcosim.build.fmubuild import build_project_fmu
 
     log_output_level(CosimLogLevel.ERROR)
     with tempfile.TemporaryDirectory() as folder:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from orchestrator import CouplingSettings, StepControl, StepSizeTooSmallError, run
-from railcosim.fmubuild import build_fmu
+from railcosim.build.fmubuild import build_fmu
 
 TESTS = Path(__file__).resolve().parent.parent / "tests"
 sys.path.insert(0, str(TESTS))

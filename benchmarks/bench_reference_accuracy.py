@@ -80,7 +80,7 @@ def main() -> None:
 
     from orchestrator.api import run_case
     from orchestrator.case import load_case
-    from railcosim.fmubuild import build_project_fmu
+    from railcosim.build.fmubuild import build_project_fmu
     from railcosim.reference import load_reference_case, solve_monolithic, solve_unreduced
     from railcosim.reference.metrics import relative_differences, series_error, summary
     from railcosim.reference.monolithic import MonolithicSettings

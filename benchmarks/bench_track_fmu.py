@@ -21,7 +21,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from fmus.track_ground.dynamics import MovingLoadTrack
 from fmus.track_ground.fmu_core import load_modal_model, model_parameters
-from railcosim.fmubuild import build_project_fmu
+from railcosim.build.fmubuild import build_project_fmu
 
 REPEATS = 2000
 SPEED = 200.0 / 3.6

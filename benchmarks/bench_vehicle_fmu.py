@@ -18,7 +18,7 @@ from fmpy.fmi2 import FMU2Slave
 
 from fmus.vehicle.model import RailMotion, build_model, static_equilibrium, step, substep_count
 from fmus.vehicle.parameters import VehicleParameters
-from railcosim.fmubuild import build_project_fmu
+from railcosim.build.fmubuild import build_project_fmu
 
 STEP_SIZES = (2.5e-5, 1e-4, 5e-4, 1e-3)
 REPEATS = 2000

@@ -1,11 +1,17 @@
-"""Exceptions raised by the master. Library code raises; the CLI reports."""
+"""Exceptions raised by the master. Library code raises; the CLI reports.
+
+All derive from the project's root :class:`fmus.common.errors.RailcosimError` (a plain
+exception class with no railway content; see that module for the whole hierarchy).
+"""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
+from fmus.common.errors import RailcosimError
 
-class CouplingError(ValueError):
+
+class CouplingError(RailcosimError, ValueError):
     """Problems found while checking a coupled system or a case, before anything runs.
 
     All problems are collected first and reported together, one per line, so that a user
@@ -26,11 +32,16 @@ class CaseError(CouplingError):
         super().__init__(problems, heading=f"invalid case {path}")
 
 
-class FmuCallError(RuntimeError):
+class SettingsError(RailcosimError, ValueError):
+    """An invalid setting of the master or its outputs (step sizes, tolerances, file names);
+    the message names the setting, the value and what is allowed."""
+
+
+class FmuCallError(RailcosimError, RuntimeError):
     """An FMU returned fmi2Error or fmi2Fatal (or an FMI call failed otherwise)."""
 
 
-class StepSizeTooSmallError(RuntimeError):
+class StepSizeTooSmallError(RailcosimError, RuntimeError):
     """The master could not complete a communication step with a step size >= min_step.
 
     Attributes give the time of the failed step, the smallest step tried, the scaled interface

@@ -10,7 +10,7 @@ import pytest
 @pytest.fixture(scope="session")
 def vehicle_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The vehicle FMU built once per test session with the project's build function."""
-    from railcosim.fmubuild import build_project_fmu
+    from railcosim.build.fmubuild import build_project_fmu
 
     return build_project_fmu("vehicle", tmp_path_factory.mktemp("vehicle_fmu"))
 
@@ -18,7 +18,7 @@ def vehicle_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def oscillator_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     """The two-mass oscillator benchmark FMUs (orchestrator tests), {instance name: path}."""
-    from railcosim.fmubuild import build_fmu
+    from railcosim.build.fmubuild import build_fmu
 
     scripts = Path(__file__).parent / "fmus_oscillator"
     out = tmp_path_factory.mktemp("oscillator_fmus")
@@ -46,7 +46,7 @@ def single_contact_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, P
     """
     import json
 
-    from railcosim.fmubuild import PROJECT_FMUS, build_fmu
+    from railcosim.build.fmubuild import PROJECT_FMUS, build_fmu
 
     paths = {}
     for key, name, config in (("track", "track_ground", {"contact_count": 1}),
@@ -70,7 +70,7 @@ def swap_cache_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="session")
 def track_fmu(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The track-ground FMU built once per test session with the project's build function."""
-    from railcosim.fmubuild import build_project_fmu
+    from railcosim.build.fmubuild import build_project_fmu
 
     return build_project_fmu("track_ground", tmp_path_factory.mktemp("track_fmu"))
 
@@ -186,8 +186,8 @@ def reference_study(tmp_path_factory: pytest.TempPathFactory, vehicle_fmu: Path,
 @pytest.fixture(scope="session")
 def paper_fmu_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """Folder of the project FMUs as ``railcosim run`` builds them on demand
-    (``railcosim.project_fmus``), built once per session."""
-    from railcosim.project_fmus import ensure_project_fmus
+    (``railcosim.build.project_fmus``), built once per session."""
+    from railcosim.build.project_fmus import ensure_project_fmus
 
     folder = tmp_path_factory.mktemp("paper_fmus")
     ensure_project_fmus(folder)

@@ -187,7 +187,7 @@ def test_pause_and_continue_give_the_same_result(oscillator_fmus):
 
 
 def test_mismatched_fmu_pair_lists_every_problem(oscillator_fmus, tmp_path):
-    from railcosim.fmubuild import build_fmu
+    from railcosim.build.fmubuild import build_fmu
 
     scripts = oscillator_fmus["mass1"].parent
     no_state = build_fmu(

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 
-from railcosim.simulate import load_run_output
+from railcosim.study.simulate import load_run_output
 
 # slow: the ci_figures fixture runs three CI-size paper runs
 pytestmark = pytest.mark.slow

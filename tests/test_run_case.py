@@ -13,7 +13,7 @@ from click.testing import CliRunner
 
 from orchestrator.case import load_case
 from orchestrator.errors import CaseError
-from railcosim.runcase import (
+from railcosim.config import (
     BUILTIN_CASES,
     DEFAULT_CASE,
     builtin_case_data,
@@ -217,7 +217,7 @@ def test_builtin_case_data_is_a_fresh_copy():
 
 # ------------------------------------------------------------------------- FMUs on demand
 def test_project_fmus_are_rebuilt_only_when_their_sources_change(tmp_path):
-    from railcosim.project_fmus import ensure_project_fmus
+    from railcosim.build.project_fmus import ensure_project_fmus
 
     built: list[str] = []
     first = ensure_project_fmus(tmp_path, log=built.append)
@@ -240,7 +240,7 @@ def test_summary_statistics_of_a_sinusoidal_force():
     """P + A sin(2 pi f t) over whole periods: mean P, RMS sqrt(P^2 + A^2/2), dynamic RMS
     A/sqrt(2). The trapezoidal rule is exact to round-off for a trigonometric polynomial of
     degree below the samples per period (here 200), hence 1e-12."""
-    from railcosim.summary import summarise_series
+    from railcosim.study.summary import summarise_series
 
     P, A, f = 89.5e3, 12e3, 85.0  # N, N, Hz
     settle, periods, per_period = 0.05, 3, 200
@@ -265,7 +265,7 @@ def test_summary_statistics_of_a_sinusoidal_force():
 
 
 def test_summary_window_must_leave_something_to_evaluate():
-    from railcosim.summary import SummaryError, summarise_series
+    from railcosim.study.summary import SummaryError, summarise_series
 
     t = np.linspace(0.0, 0.04, 5)
     with pytest.raises(SummaryError, match="settle_time = 0.05 s leaves nothing"):

@@ -32,8 +32,7 @@ from lxml import etree
 from orchestrator.api import run_case
 from orchestrator.case import load_case
 from orchestrator.errors import CaseError, CouplingError
-from railcosim.cli import main
-from railcosim.system_structure import (
+from orchestrator.ssp import (
     MASTER_ANNOTATION,
     NS_MASTER,
     NS_OSP,
@@ -48,6 +47,7 @@ from railcosim.system_structure import (
     write_osp,
     write_ssp,
 )
+from railcosim.cli import main
 
 pytestmark = pytest.mark.usefixtures("host_modal_cache")
 

@@ -20,7 +20,7 @@ from scipy.integrate import solve_ivp
 from fmus.vehicle.model import RailMotion, build_model, static_equilibrium, step
 from fmus.vehicle.parameters import X2000_HERTZ_CONSTANT, x2000_parameters
 from orchestrator import CouplingSettings, FmuSlave, StepControl, run
-from railcosim.fmubuild import validate
+from railcosim.build.fmubuild import validate
 
 # The project's X2000 values for one wheel (fmus.vehicle.parameters, Table 1 of the paper);
 # the C FMU's defaults are the same numbers, the Hertz constant is set from the project's.

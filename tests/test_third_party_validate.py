@@ -15,7 +15,7 @@ import pytest
 from fmpy import read_model_description
 from fmpy.validation import validate_fmu
 
-from railcosim.fmubuild import PROJECT_FMUS
+from railcosim.build.fmubuild import PROJECT_FMUS
 
 # FMU fixture -> the interface it offers (inputs, outputs) per contact, the project contract.
 INTERFACE = {

@@ -33,9 +33,9 @@ from fmpy.fmi2 import (
 
 from fmus.track_ground.dynamics import MovingLoadTrack
 from fmus.track_ground.fmu_core import _Probes
-from fmus.track_ground.irregularity import SmoothProfile, read_profile_csv
+from fmus.track_ground.profile import SmoothProfile, read_profile_csv
 from fmus.track_ground.receptance import rail_load_vector
-from railcosim.fmubuild import validate
+from railcosim.build.fmubuild import validate
 from railcosim.irregularity import default_profile_path
 
 N = 2  # contacts of the default FMU
@@ -198,7 +198,7 @@ def test_model_description_declares_the_interface(track_fmu):
         names = set(archive.namelist())
         packed_profile = archive.read("resources/irregularity_default.csv")
     assert {"resources/fmus/track_ground/fmu_core.py", "resources/fmus/track_ground/modal.py",
-            "resources/fmus/track_ground/irregularity.py", "resources/railcosim_track_fmu.py",
+            "resources/fmus/track_ground/profile.py", "resources/railcosim_track_fmu.py",
             "resources/railcosim_track.json"} <= names
     assert "resources/fmus/__init__.py" not in names  # fmus stays a namespace package
     assert not any(n.startswith("resources/railcosim/") for n in names)  # no shadow package

@@ -28,7 +28,7 @@ from fmpy.fmi2 import (
 
 from fmus.vehicle.model import RailMotion, build_model, static_equilibrium, step
 from fmus.vehicle.parameters import VehicleParameters
-from railcosim.fmubuild import PROJECT_FMUS, build_fmu, validate
+from railcosim.build.fmubuild import PROJECT_FMUS, build_fmu, validate
 
 N = 2
 MONITORS = [

@@ -47,7 +47,6 @@ import numpy as np
 
 from .cache import cache_dir, cache_key, load_or_reduce
 from .dynamics import MovingLoadTrack, TrackOutputs, TrackState
-from .irregularity import SmoothProfile, read_profile_csv
 from .modal import ModalModel, ModalParameters
 from .parameters import (
     SOFT_SUBSOIL_MODULUS,
@@ -56,6 +55,7 @@ from .parameters import (
     ParameterError,
     TrackParameters,
 )
+from .profile import SmoothProfile, read_profile_csv
 
 __all__ = [
     "DEFAULT_CONTACT_COUNT",

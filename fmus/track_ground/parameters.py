@@ -18,6 +18,8 @@ import math
 from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
+from ..common.errors import ParameterError
+
 __all__ = [
     "ParameterError",
     "RailParameters",
@@ -36,10 +38,6 @@ __all__ = [
 STIFF_SUBSOIL_MODULUS = 1.2e9
 #: Young's modulus of the bottom subsoil layer for the paper's 'soft' ground, Pa (Section 4).
 SOFT_SUBSOIL_MODULUS = 1.2e7
-
-
-class ParameterError(ValueError):
-    """An invalid model parameter; the message names the field, the value and what is allowed."""
 
 
 def _check(owner: str, name: str, value: Any, *, positive: bool = False,

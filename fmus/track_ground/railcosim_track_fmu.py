@@ -68,7 +68,7 @@ class RailcosimTrack(Fmi2Slave):
         profile = Path(self.resources) / DEFAULT_PROFILE_FILE if self.resources else None
         self.core = TrackFmuCore(_read_contact_count(self.resources), default_profile=profile,
                                  log=self._info)
-        # Read by railcosim.fmubuild to write units into modelDescription.xml.
+        # Read by railcosim.build.fmubuild to write units into modelDescription.xml.
         self.variable_units: dict[str, str] = {}
         for spec, getter, setter in self.core.variables():
             self.register_variable(

@@ -49,10 +49,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..common.errors import RailcosimError
 from .parameters import VehicleParameters
 
 
-class VehicleStepError(ValueError):
+class VehicleStepError(RailcosimError, ValueError):
     """A step or an initialisation cannot be completed (bad inputs or failed integration)."""
 
 

@@ -37,6 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
+from ..common.errors import ParameterError
 from .hertz import hertz_constant
 
 # Table 1 of the paper (whole vehicle; see the module docstring for the split to one rail).
@@ -109,31 +110,31 @@ class VehicleParameters:
 
     def __post_init__(self) -> None:
         if not isinstance(self.wheelset_count, int) or isinstance(self.wheelset_count, bool):
-            raise ValueError(
+            raise ParameterError(
                 f"wheelset_count = {self.wheelset_count!r}: must be an integer >= 1"
             )
         if self.wheelset_count < 1:
-            raise ValueError(f"wheelset_count = {self.wheelset_count}: must be >= 1")
+            raise ParameterError(f"wheelset_count = {self.wheelset_count}: must be >= 1")
         for f in fields(self):
             if f.name in ("wheelset_count", "linearised_contact"):
                 continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
-                raise ValueError(f"{f.name} = {value!r}: must be a real number")
+                raise ParameterError(f"{f.name} = {value!r}: must be a real number")
             if not math.isfinite(value):
-                raise ValueError(f"{f.name} = {value!r}: must be finite")
+                raise ParameterError(f"{f.name} = {value!r}: must be finite")
             allowed_zero = f.name == "primary_damping" or (
                 f.name == "frame_pitch_inertia" and self.wheelset_count == 1
             )
             if value < 0.0 or (value == 0.0 and not allowed_zero):
                 allowed = ">= 0" if allowed_zero else "> 0"
-                raise ValueError(f"{f.name} = {value!r}: must be {allowed}")
+                raise ParameterError(f"{f.name} = {value!r}: must be {allowed}")
         if not isinstance(self.linearised_contact, bool):
-            raise ValueError(
+            raise ParameterError(
                 f"linearised_contact = {self.linearised_contact!r}: must be True or False"
             )
         if self.carbody_force < 0.0:
-            raise ValueError(
+            raise ParameterError(
                 f"axle_load = {self.axle_load!r}: the static wheel loads "
                 f"{self.wheelset_count} x {self.static_wheel_load:.6g} N must be at least the "
                 f"frame and unsprung weights {self.own_weight:.6g} N (the carbody share "
@@ -186,7 +187,7 @@ def x2000_parameters(wheelset_count: int = 2) -> VehicleParameters:
     m_b/4 = 2225 kg, and the carbody share is P0/2 g minus that weight and the unsprung weight.
     """
     if wheelset_count not in (1, 2):
-        raise ValueError(
+        raise ParameterError(
             f"wheelset_count = {wheelset_count!r}: the X2000 data set exists for 1 or 2 wheels"
         )
     return VehicleParameters(

@@ -63,7 +63,7 @@ class RailcosimVehicle(Fmi2Slave):
         super().__init__(**kwargs)
         self.modelName = MODEL_NAME
         self.core = VehicleFmuCore(_read_wheelset_count(self.resources))
-        # Read by railcosim.fmubuild to write units into modelDescription.xml.
+        # Read by railcosim.build.fmubuild to write units into modelDescription.xml.
         self.variable_units: dict[str, str] = {}
         for spec, getter, setter in self.core.variables():
             variable_type = Integer if spec.type == "Integer" else Real

@@ -26,6 +26,8 @@ from typing import Any
 
 import numpy as np
 
+from fmus.common.errors import ParameterError
+
 from .case import CaseDefinitionError, ProbePoints, RailSurface, ReferenceCase, case_from_cosim
 
 __all__ = [
@@ -112,7 +114,7 @@ def run_reference(case_file: str | Path, method: str = "monolithic",
     from orchestrator.case import load_case
 
     if method not in METHODS:
-        raise ValueError(f"method = {method!r}: must be one of {', '.join(METHODS)}")
+        raise ParameterError(f"method = {method!r}: must be one of {', '.join(METHODS)}")
     case_file = Path(case_file)
     cosim_case = load_case(case_file)
     case = case_from_cosim(cosim_case, str(case_file))

@@ -31,9 +31,10 @@ from typing import Any
 
 import numpy as np
 
-from fmus.track_ground.irregularity import SmoothProfile, read_profile_csv
+from fmus.common.errors import RailcosimError
 from fmus.track_ground.modal import ModalParameters
 from fmus.track_ground.parameters import TrackParameters
+from fmus.track_ground.profile import SmoothProfile, read_profile_csv
 from fmus.vehicle.parameters import VehicleParameters
 
 __all__ = [
@@ -51,7 +52,7 @@ TRACK_MODEL_NAME = "railcosim_track"
 """modelName of the project's track-ground FMU."""
 
 
-class CaseDefinitionError(ValueError):
+class CaseDefinitionError(RailcosimError, ValueError):
     """A reference case cannot be built; the message lists every problem."""
 
     def __init__(self, problems: Sequence[str], source: str = "case") -> None:
@@ -65,7 +66,7 @@ class RailSurface:
     positive downward), as the track FMU evaluates it (Eqs. 16, 21). No profile: zero."""
 
     profile: SmoothProfile | None = None
-    """C2 spline of the profile (``fmus.track_ground.irregularity``), or None for a smooth rail."""
+    """C2 spline of the profile (``fmus.track_ground.profile``), or None for a smooth rail."""
     offset: float = 0.0
     """Profile distance at track position x = 0 (m)."""
     scale: float = 1.0

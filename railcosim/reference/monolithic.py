@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fmus.common.errors import ParameterError
 from fmus.track_ground.modal import ModalModel
 
 from .case import ReferenceCase, output_times
@@ -92,14 +93,14 @@ class MonolithicSettings:
     def __post_init__(self) -> None:
         if not (isinstance(self.max_step, (int, float)) and math.isfinite(self.max_step)
                 and self.max_step > 0):
-            raise ValueError(f"MonolithicSettings.max_step = {self.max_step!r}: must be a "
+            raise ParameterError(f"MonolithicSettings.max_step = {self.max_step!r}: must be a "
                              "finite number > 0 (s)")
         if not (isinstance(self.newton_tolerance, (int, float)) and self.newton_tolerance > 0):
-            raise ValueError(f"MonolithicSettings.newton_tolerance = "
+            raise ParameterError(f"MonolithicSettings.newton_tolerance = "
                              f"{self.newton_tolerance!r}: must be > 0 (N)")
         if not (isinstance(self.max_newton_iterations, int) and
                 self.max_newton_iterations >= 1):
-            raise ValueError(f"MonolithicSettings.max_newton_iterations = "
+            raise ParameterError(f"MonolithicSettings.max_newton_iterations = "
                              f"{self.max_newton_iterations!r}: must be an integer >= 1")
 
 

@@ -33,6 +33,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
+from fmus.common.errors import ParameterError
 from fmus.track_ground.assembly import TrackSystem, assemble
 from fmus.track_ground.rail import rail_shear_ratios
 
@@ -65,14 +66,14 @@ class UnreducedSettings:
     def __post_init__(self) -> None:
         if not (isinstance(self.step, (int, float)) and math.isfinite(self.step) and
                 self.step > 0):
-            raise ValueError(f"UnreducedSettings.step = {self.step!r}: must be a finite "
+            raise ParameterError(f"UnreducedSettings.step = {self.step!r}: must be a finite "
                              "number > 0 (s)")
         if not (isinstance(self.newton_tolerance, (int, float)) and self.newton_tolerance > 0):
-            raise ValueError(f"UnreducedSettings.newton_tolerance = "
+            raise ParameterError(f"UnreducedSettings.newton_tolerance = "
                              f"{self.newton_tolerance!r}: must be > 0 (N)")
         if not (isinstance(self.max_newton_iterations, int) and
                 self.max_newton_iterations >= 1):
-            raise ValueError(f"UnreducedSettings.max_newton_iterations = "
+            raise ParameterError(f"UnreducedSettings.max_newton_iterations = "
                              f"{self.max_newton_iterations!r}: must be an integer >= 1")
 
 
@@ -255,7 +256,7 @@ class UnreducedSolver:
         interval = self.case.output_interval
         per_interval = max(1, round(interval / h_max))
         if abs(per_interval * h_max - interval) > 1e-9 * interval:
-            raise ValueError(f"UnreducedSettings.step = {h_max!r} s does not divide the "
+            raise ParameterError(f"UnreducedSettings.step = {h_max!r} s does not divide the "
                              f"output interval {interval!r} s")
         nominal = interval / per_interval  # one step size, one factorisation
         for k in range(1, times.size):

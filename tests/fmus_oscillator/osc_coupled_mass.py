@@ -49,7 +49,7 @@ class OscillatorCoupledMass(Fmi2Slave):
             "coupling_damping": "N.s/m", "initial_position": "m", "initial_velocity": "m/s",
             "noise_after": "s", "noise_amplitude": "N",
         }
-        # read by railcosim.fmubuild, which writes the units into modelDescription.xml
+        # read by railcosim.build.fmubuild, which writes the units into modelDescription.xml
         self.variable_units = {**parameters, "coupling.x": "m", "coupling.v": "m/s",
                                "coupling.force": "N", "position": "m"}
         for name in parameters:

@@ -44,7 +44,7 @@ class OscillatorMassWall(Fmi2Slave):
             "initial_velocity": "m/s", "discard_after": "s", "discard_until": "s",
             "discard_above": "s",
         }
-        # read by railcosim.fmubuild, which writes the units into modelDescription.xml
+        # read by railcosim.build.fmubuild, which writes the units into modelDescription.xml
         self.variable_units = {**parameters, "coupling.force": "N", "coupling.x": "m",
                                "coupling.v": "m/s"}
         for name in parameters:

@@ -21,7 +21,7 @@ import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from .fmubuild import PROJECT_FMUS, FmuSpec, build_project_fmu, package_directory
+from railcosim.build.fmubuild import PROJECT_FMUS, FmuSpec, build_project_fmu, package_directory
 
 __all__ = ["FMU_INSTANCE_NAMES", "default_fmu_dir", "ensure_project_fmus", "source_fingerprint"]
 

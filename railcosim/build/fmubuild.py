@@ -57,6 +57,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree
 
+from fmus.common.errors import RailcosimError
+
 MODEL_DESCRIPTION = "modelDescription.xml"
 
 # SI base-unit exponents of the units the project uses (FMI 2.0 BaseUnit attributes).
@@ -90,7 +92,7 @@ BASE_UNITS: dict[str, dict[str, int] | None] = {
 _BEFORE_UNIT_DEFINITIONS = ("ModelExchange", "CoSimulation")
 
 
-class FmuBuildError(RuntimeError):
+class FmuBuildError(RailcosimError, RuntimeError):
     """Building or validating an FMU failed; the message lists every problem."""
 
 
@@ -116,16 +118,16 @@ PROJECT_FMUS: dict[str, FmuSpec] = {
     "vehicle": FmuSpec(
         "fmus.vehicle",
         "railcosim_vehicle_fmu.py",
-        ("fmus.vehicle",),
+        ("fmus.vehicle", "fmus.common"),
         {"railcosim_vehicle.json": json.dumps({"wheelset_count": 2})},
     ),
     "track_ground": FmuSpec(
         "fmus.track_ground",
         "railcosim_track_fmu.py",
-        ("fmus.track_ground",),
+        ("fmus.track_ground", "fmus.common"),
         {
             "railcosim_track.json": json.dumps({"contact_count": 2}),
-            "irregularity_default.csv": Path(__file__).parent / "data" / "irregularity_default.csv",
+            "irregularity_default.csv": Path(__file__).parents[1] / "data" / "irregularity_default.csv",
         },
     ),
 }

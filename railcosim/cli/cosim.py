@@ -1,7 +1,7 @@
 """`railcosim cosim CASE.toml`: run a coupled simulation from a case file.
 
 Thin front end: the work is done by `orchestrator.case.load_case` and
-`orchestrator.api.run_case`; their errors are reported here.
+`orchestrator.api.run_case`; their errors are reported by the command group.
 """
 
 from __future__ import annotations
@@ -20,17 +20,13 @@ import click
               help="Show a progress bar (default: [output].progress of the case).")
 def cosim(case_file: Path, output_dir: Path | None, progress: bool | None) -> None:
     """Run the coupled FMUs described in CASE_FILE (TOML)."""
-    from .api import run_case
-    from .case import load_case
-    from .errors import CouplingError, FmuCallError, StepSizeTooSmallError
+    from orchestrator.api import run_case
+    from orchestrator.case import load_case
 
-    try:
-        case = load_case(case_file)
-        if output_dir is None and case.output_dir is None:
-            output_dir = case_file.resolve().parent / f"{case_file.stem}_results"
-        result = run_case(case, output_dir=output_dir, progress=progress)
-    except (CouplingError, StepSizeTooSmallError, FmuCallError) as error:
-        raise click.ClickException(str(error)) from error
+    case = load_case(case_file)
+    if output_dir is None and case.output_dir is None:
+        output_dir = case_file.resolve().parent / f"{case_file.stem}_results"
+    result = run_case(case, output_dir=output_dir, progress=progress)
     steps = result.steps
     click.echo(
         f"{len(steps['step'])} steps to t = {result.time[-1]:.9g} s; "

@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from fmus.common.errors import RailcosimError
+
 __all__ = ["SETTLE_TIME", "ContactForceStats", "RunSummary", "SummaryError",
            "check_settle_time", "summarise_series", "time_mean"]
 
@@ -27,7 +29,7 @@ SETTLE_TIME = 0.05
 """Default time (s) from the start of the run to the start of the evaluation window."""
 
 
-class SummaryError(ValueError):
+class SummaryError(RailcosimError, ValueError):
     """The summary cannot be computed as asked (e.g. the evaluation window is empty)."""
 
 
@@ -50,7 +52,7 @@ def time_mean(time: np.ndarray, values: np.ndarray) -> float:
     time = np.asarray(time, dtype=float)
     values = np.asarray(values, dtype=float)
     if time.size < 2 or not time[-1] > time[0]:
-        raise ValueError("a time average needs at least two samples spanning a positive time")
+        raise SummaryError("a time average needs at least two samples spanning a positive time")
     return _trapezoid(values, time) / float(time[-1] - time[0])
 
 

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from fmus.common.errors import ParameterError
 from fmus.track_ground import TrackParameters, assemble
 from fmus.track_ground.cache import load_or_reduce
 from fmus.track_ground.modal import ModalParameters
@@ -53,7 +54,7 @@ def compute_receptances(params: TrackParameters, frequencies: np.ndarray,
     """Receptances (m/N, complex) keyed by (point name, method)."""
     unknown = [m for m in methods if m not in ("modal", "unreduced")]
     if unknown:
-        raise ValueError(f"receptance method(s) {unknown}: choose modal and/or unreduced")
+        raise ParameterError(f"receptance method(s) {unknown}: choose modal and/or unreduced")
     out: dict[tuple[str, str], np.ndarray] = {}
     if "modal" in methods:
         model, _ = load_or_reduce(params, modal)

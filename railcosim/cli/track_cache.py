@@ -56,13 +56,9 @@ def track_cache(subsoils: tuple[str, ...], bays: int, settings: tuple[str, ...],
                 cache_dir: Path | None) -> None:
     """Reduce the track-ground model for the track FMU's parameters and store it in the cache
     (a model already there is only loaded)."""
-    from fmus.track_ground import ParameterError
     from fmus.track_ground.fmu_core import load_modal_model, model_parameters
 
     extra = _parse_settings(settings)
     for subsoil in dict.fromkeys(subsoils):
-        try:
-            params, modal = model_parameters({**extra, "subsoil": subsoil, "bays": bays})
-        except ParameterError as error:
-            raise click.ClickException(str(error)) from error
+        params, modal = model_parameters({**extra, "subsoil": subsoil, "bays": bays})
         load_modal_model(params, modal, cache_dir, log=lambda line: click.echo(line))

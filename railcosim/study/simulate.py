@@ -7,9 +7,9 @@
   written by the orchestrator while the run goes;
 * ``irregularity_used.csv`` (+ ``.json``): the profile the track FMU used, scaled, when the
   case has an irregularity;
-* ``summary.json``: :class:`railcosim.summary.RunSummary` (also returned);
+* ``summary.json``: :class:`railcosim.study.summary.RunSummary` (also returned);
 * ``contact_forces.png``, ``rail_displacement.png``, ``sleeper_acceleration.png`` and, with an
-  irregularity, ``irregularity.png`` (:mod:`railcosim.plots`).
+  irregularity, ``irregularity.png`` (:mod:`railcosim.study.plots`).
 """
 
 from __future__ import annotations
@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .runcase import RunCase
-from .summary import SETTLE_TIME, RunSummary, check_settle_time, summarise_series
+from railcosim.config import RunCase
+from railcosim.study.summary import SETTLE_TIME, RunSummary, check_settle_time, summarise_series
 
 __all__ = ["RunOutput", "RunVariables", "default_output_dir", "load_run_output",
            "prepare_track_model", "run_case"]
@@ -103,8 +103,7 @@ def load_run_output(directory: str | Path, settle_time: float | None = None) -> 
     from dataclasses import replace
 
     from orchestrator.recording import read_csv_result
-
-    from .runcase import load_run_case
+    from railcosim.config import load_run_case
 
     directory = Path(directory)
     stored = json.loads((directory / "summary.json").read_text())
@@ -224,7 +223,7 @@ def run_case(
     files["summary"].write_text(json.dumps(summary.to_dict(), indent=2) + "\n")
     output = RunOutput(case, result, summary, directory, files)
     if plots:
-        from .plots import plot_run
+        from railcosim.study.plots import plot_run
 
         files.update(plot_run(output, directory))
     return output

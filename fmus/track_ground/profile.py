@@ -25,34 +25,48 @@ from typing import Any
 import numpy as np
 from scipy import interpolate
 
-__all__ = ["IrregularityProfile", "ProfileFileError", "SmoothProfile", "read_profile_csv"]
+from ..common.errors import ParameterError, RailcosimError
+
+__all__ = [
+    "METADATA_PREFIX",
+    "IrregularityProfile",
+    "ProfileFileError",
+    "SmoothProfile",
+    "check_finite",
+    "check_positive_finite",
+    "invalid_description",
+    "invalid_value",
+    "read_profile_csv",
+]
 
 # ---------------------------------------------------------------------------------------------
-# Validation helpers: every error names the field, the value and what is allowed.
+# Validation helpers (also used by railcosim.irregularity): every error names the field, the
+# value and what is allowed.
 # ---------------------------------------------------------------------------------------------
 
 
-def _fail(owner: str, name: str, value: Any, allowed: str) -> ValueError:
-    return ValueError(f"{owner}.{name} = {value!r} is not allowed: {allowed}")
+def invalid_value(owner: str, name: str, value: Any, allowed: str) -> ParameterError:
+    return ParameterError(f"{owner}.{name} = {value!r} is not allowed: {allowed}")
 
 
-def _fail_described(owner: str, name: str, description: str, allowed: str) -> ValueError:
-    """Like _fail, for values shown by a description (arrays, positions) rather than repr."""
-    return ValueError(f"{owner}.{name} = {description} is not allowed: {allowed}")
+def invalid_description(owner: str, name: str, description: str,
+                        allowed: str) -> ParameterError:
+    """Like invalid_value, for values shown by a description (arrays, positions), not repr."""
+    return ParameterError(f"{owner}.{name} = {description} is not allowed: {allowed}")
 
 
-def _check_positive_finite(owner: str, name: str, value: Any, unit: str) -> None:
+def check_positive_finite(owner: str, name: str, value: Any, unit: str) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise _fail(owner, name, value, f"must be a positive finite number in {unit}")
+        raise invalid_value(owner, name, value, f"must be a positive finite number in {unit}")
     if not (math.isfinite(float(value)) and float(value) > 0.0):
-        raise _fail(owner, name, value, f"must be a positive finite number in {unit}")
+        raise invalid_value(owner, name, value, f"must be a positive finite number in {unit}")
 
 
-def _check_finite(owner: str, name: str, value: Any, unit: str) -> None:
+def check_finite(owner: str, name: str, value: Any, unit: str) -> None:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.floating, np.integer)):
-        raise _fail(owner, name, value, f"must be a finite number in {unit}")
+        raise invalid_value(owner, name, value, f"must be a finite number in {unit}")
     if not math.isfinite(float(value)):
-        raise _fail(owner, name, value, f"must be a finite number in {unit}")
+        raise invalid_value(owner, name, value, f"must be a finite number in {unit}")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -81,22 +95,23 @@ class IrregularityProfile:
         distance = np.array(self.distance, dtype=float)
         values = np.array(self.irregularity, dtype=float)
         if distance.ndim != 1 or distance.size < 2:
-            raise _fail_described(owner, "distance", f"array of shape {distance.shape}",
+            raise invalid_description(owner, "distance", f"array of shape {distance.shape}",
                         "must be 1-D with at least 2 samples (m)")
         if values.shape != distance.shape:
-            raise _fail_described(owner, "irregularity", f"array of shape {values.shape}",
+            raise invalid_description(owner, "irregularity", f"array of shape {values.shape}",
                         f"must have the shape of distance {distance.shape}")
         if not np.all(np.isfinite(distance)):
-            raise _fail_described(owner, "distance", "array with non-finite values",
+            raise invalid_description(owner, "distance", "array with non-finite values",
                                   "must be finite (m)")
         if not np.all(np.isfinite(values)):
             bad = int(np.flatnonzero(~np.isfinite(values))[0])
-            raise _fail_described(owner, "irregularity", f"{float(values[bad])!r} at sample {bad}",
-                        "must be finite (m)")
+            raise invalid_description(owner, "irregularity",
+                                      f"{float(values[bad])!r} at sample {bad}",
+                                      "must be finite (m)")
         steps = np.diff(distance)
         if np.any(steps <= 0.0):
             bad = int(np.flatnonzero(steps <= 0.0)[0])
-            raise _fail_described(
+            raise invalid_description(
                 owner, "distance",
                 f"{float(distance[bad + 1])!r} after {float(distance[bad])!r} (sample {bad + 1})",
                         "must be strictly increasing (m)")
@@ -139,11 +154,11 @@ class IrregularityProfile:
 # ---------------------------------------------------------------------------------------------
 
 
-class ProfileFileError(ValueError):
+class ProfileFileError(RailcosimError, ValueError):
     """A profile file that cannot be read; the message names the file and the line."""
 
 
-_METADATA_PREFIX = "# metadata:"
+METADATA_PREFIX = "# metadata:"
 _SPLIT = re.compile(r"[,;\t ]+")
 
 
@@ -169,9 +184,9 @@ def read_profile_csv(path: str | Path, value_scale: float = 1.0) -> Irregularity
     be strictly increasing. Raises :class:`ProfileFileError` naming file and line.
     """
     path = Path(path)
-    _check_finite("read_profile_csv", "value_scale", value_scale, "(dimensionless)")
+    check_finite("read_profile_csv", "value_scale", value_scale, "(dimensionless)")
     if value_scale == 0.0:
-        raise _fail("read_profile_csv", "value_scale", value_scale, "must be non-zero")
+        raise invalid_value("read_profile_csv", "value_scale", value_scale, "must be non-zero")
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -190,9 +205,9 @@ def read_profile_csv(path: str | Path, value_scale: float = 1.0) -> Irregularity
         if not stripped:
             continue
         if stripped.startswith("#"):
-            if stripped.startswith(_METADATA_PREFIX):
+            if stripped.startswith(METADATA_PREFIX):
                 try:
-                    metadata = json.loads(stripped[len(_METADATA_PREFIX):])
+                    metadata = json.loads(stripped[len(METADATA_PREFIX):])
                 except json.JSONDecodeError as error:
                     raise ProfileFileError(
                         f"{path}:{number}: metadata comment is not valid JSON ({error.msg})"
@@ -245,8 +260,9 @@ class SmoothProfile:
 
     def __init__(self, profile: IrregularityProfile) -> None:
         if profile.distance.size < 4:
-            raise _fail_described("SmoothProfile", "profile", f"{profile.distance.size} samples",
-                        "needs at least 4 samples for a cubic spline")
+            raise invalid_description("SmoothProfile", "profile",
+                                      f"{profile.distance.size} samples",
+                                      "needs at least 4 samples for a cubic spline")
         self.profile = profile
         self.start = float(profile.distance[0])
         self.end = float(profile.distance[-1])

@@ -43,15 +43,15 @@ from scipy import integrate, interpolate, signal
 
 # Defined once in the track FMU's package (which must run without railcosim installed) and
 # re-exported here; see that module's docstring.
-from fmus.track_ground.irregularity import (
-    _METADATA_PREFIX,
+from fmus.track_ground.profile import (
+    METADATA_PREFIX,
     IrregularityProfile,
     ProfileFileError,
     SmoothProfile,
-    _check_finite,
-    _check_positive_finite,
-    _fail,
-    _fail_described,
+    check_finite,
+    check_positive_finite,
+    invalid_description,
+    invalid_value,
     read_profile_csv,
 )
 
@@ -168,11 +168,11 @@ class FraSpectrum:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        _check_positive_finite(owner, "roughness", self.roughness, "m^2*rad/m")
-        _check_positive_finite(owner, "cutoff_wavenumber", self.cutoff_wavenumber, "rad/m")
-        _check_positive_finite(owner, "coefficient", self.coefficient, "(dimensionless)")
+        check_positive_finite(owner, "roughness", self.roughness, "m^2*rad/m")
+        check_positive_finite(owner, "cutoff_wavenumber", self.cutoff_wavenumber, "rad/m")
+        check_positive_finite(owner, "coefficient", self.coefficient, "(dimensionless)")
         if self.track_class is not None and self.track_class not in FRA_VERTICAL_ROUGHNESS:
-            raise _fail(owner, "track_class", self.track_class, "must be None or 1..6")
+            raise invalid_value(owner, "track_class", self.track_class, "must be None or 1..6")
 
     @property
     def label(self) -> str:
@@ -204,13 +204,13 @@ class GermanSpectrum:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        _check_positive_finite(owner, "roughness", self.roughness, "m^2*rad/m")
-        _check_positive_finite(owner, "cutoff_wavenumber", self.cutoff_wavenumber, "rad/m")
-        _check_positive_finite(
+        check_positive_finite(owner, "roughness", self.roughness, "m^2*rad/m")
+        check_positive_finite(owner, "cutoff_wavenumber", self.cutoff_wavenumber, "rad/m")
+        check_positive_finite(
             owner, "low_cutoff_wavenumber", self.low_cutoff_wavenumber, "rad/m"
         )
         if self.level is not None and self.level not in GERMAN_VERTICAL_ROUGHNESS:
-            raise _fail(owner, "level", self.level, "must be None, 'low' or 'high'")
+            raise invalid_value(owner, "level", self.level, "must be None, 'low' or 'high'")
 
     @property
     def label(self) -> str:
@@ -248,13 +248,13 @@ class Iso8608Spectrum:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        _check_positive_finite(owner, "roughness_degree", self.roughness_degree, "m^3")
-        _check_positive_finite(
+        check_positive_finite(owner, "roughness_degree", self.roughness_degree, "m^3")
+        check_positive_finite(
             owner, "reference_wavenumber", self.reference_wavenumber, "cycle/m"
         )
-        _check_positive_finite(owner, "waviness", self.waviness, "(dimensionless)")
+        check_positive_finite(owner, "waviness", self.waviness, "(dimensionless)")
         if self.road_class is not None and self.road_class not in ISO8608_ROUGHNESS_DEGREE:
-            raise _fail(owner, "road_class", self.road_class, "must be None or 'A'..'H'")
+            raise invalid_value(owner, "road_class", self.road_class, "must be None or 'A'..'H'")
 
     @property
     def label(self) -> str:
@@ -347,10 +347,10 @@ def band_variance(
     ``integral of S(Omega) dOmega`` from 2pi/max_wavelength to 2pi/min_wavelength, by adaptive
     quadrature (scipy.integrate.quad).
     """
-    _check_positive_finite("band_variance", "min_wavelength", min_wavelength, "m")
-    _check_positive_finite("band_variance", "max_wavelength", max_wavelength, "m")
+    check_positive_finite("band_variance", "min_wavelength", min_wavelength, "m")
+    check_positive_finite("band_variance", "max_wavelength", max_wavelength, "m")
     if not min_wavelength < max_wavelength:
-        raise _fail(
+        raise invalid_value(
             "band_variance", "max_wavelength", max_wavelength,
             f"must exceed min_wavelength = {min_wavelength!r} m",
         )
@@ -363,7 +363,7 @@ def band_variance(
 
 # ---------------------------------------------------------------------------------------------
 # Profiles (the profile type, the CSV reader and the C2 evaluation are in
-# fmus.track_ground.irregularity, imported above)
+# fmus.track_ground.profile, imported above)
 # ---------------------------------------------------------------------------------------------
 
 
@@ -388,21 +388,21 @@ class ProfileSettings:
 
     def __post_init__(self) -> None:
         owner = type(self).__name__
-        _check_positive_finite(owner, "length", self.length, "m")
-        _check_positive_finite(owner, "spacing", self.spacing, "m")
+        check_positive_finite(owner, "length", self.length, "m")
+        check_positive_finite(owner, "spacing", self.spacing, "m")
         intervals = round(self.length / self.spacing)
         if intervals < 1 or abs(intervals * self.spacing - self.length) > 1e-9 * self.length:
-            raise _fail(owner, "length", self.length,
+            raise invalid_value(owner, "length", self.length,
                         f"must be a whole multiple of spacing = {self.spacing!r} m")
-        _check_positive_finite(owner, "min_wavelength", self.min_wavelength, "m")
+        check_positive_finite(owner, "min_wavelength", self.min_wavelength, "m")
         if self.min_wavelength < 4.0 * self.spacing:
             # Nyquist needs 2 samples per wave; 4 keeps the C2 spline accurate on the
             # shortest wave and keeps the band clear of the Nyquist wavenumber.
-            raise _fail(owner, "min_wavelength", self.min_wavelength,
+            raise invalid_value(owner, "min_wavelength", self.min_wavelength,
                         f"must be at least 4 * spacing = {4.0 * self.spacing!r} m")
-        _check_positive_finite(owner, "max_wavelength", self.max_wavelength, "m")
+        check_positive_finite(owner, "max_wavelength", self.max_wavelength, "m")
         if not self.min_wavelength < self.max_wavelength <= self.length:
-            raise _fail(owner, "max_wavelength", self.max_wavelength,
+            raise invalid_value(owner, "max_wavelength", self.max_wavelength,
                         f"must exceed min_wavelength = {self.min_wavelength!r} m and not "
                         f"exceed length = {self.length!r} m")
         if (
@@ -410,10 +410,10 @@ class ProfileSettings:
             or not isinstance(self.seed, (int, np.integer))
             or self.seed < 0
         ):
-            raise _fail(owner, "seed", self.seed, "must be a non-negative integer")
+            raise invalid_value(owner, "seed", self.seed, "must be a non-negative integer")
         if self.max_abs is not None:
-            _check_positive_finite(owner, "max_abs", self.max_abs, "m")
-        _check_finite(owner, "start", self.start, "m")
+            check_positive_finite(owner, "max_abs", self.max_abs, "m")
+        check_finite(owner, "start", self.start, "m")
 
     @property
     def sample_count(self) -> int:
@@ -529,11 +529,11 @@ def resample_profile(
     Neither low-pass filters: choose ``spacing`` no coarser than the measurement, or wavelengths
     shorter than 2*spacing alias.
     """
-    _check_positive_finite("resample_profile", "spacing", spacing, "m")
+    check_positive_finite("resample_profile", "spacing", spacing, "m")
     if method not in ("cubic", "linear"):
-        raise _fail("resample_profile", "method", method, "must be 'cubic' or 'linear'")
+        raise invalid_value("resample_profile", "method", method, "must be 'cubic' or 'linear'")
     if spacing > profile.length:
-        raise _fail("resample_profile", "spacing", spacing,
+        raise invalid_value("resample_profile", "spacing", spacing,
                     f"must not exceed the profile length {profile.length!r} m")
     count = math.floor(profile.length / spacing * (1.0 + 1e-12)) + 1
     grid = profile.distance[0] + spacing * np.arange(count)
@@ -573,32 +573,32 @@ def bandpass_profile(
     owner = "bandpass_profile"
     spacing = profile.spacing
     if spacing is None:
-        raise _fail_described(owner, "profile", "a non-uniformly sampled profile",
+        raise invalid_description(owner, "profile", "a non-uniformly sampled profile",
                     "must be uniformly sampled; call resample_profile first")
     if min_wavelength is None and max_wavelength is None:
-        raise _fail(owner, "min_wavelength", None,
+        raise invalid_value(owner, "min_wavelength", None,
                     "at least one of min_wavelength and max_wavelength must be given (m)")
     if isinstance(order, bool) or not isinstance(order, (int, np.integer)) or not 1 <= order <= 10:
-        raise _fail(owner, "order", order, "must be an integer 1..10")
+        raise invalid_value(owner, "order", order, "must be an integer 1..10")
     sample_rate = 1.0 / spacing  # samples per metre
     sections = []
     if max_wavelength is not None:
-        _check_positive_finite(owner, "max_wavelength", max_wavelength, "m")
+        check_positive_finite(owner, "max_wavelength", max_wavelength, "m")
         if max_wavelength > profile.length:
-            raise _fail(owner, "max_wavelength", max_wavelength,
+            raise invalid_value(owner, "max_wavelength", max_wavelength,
                         f"must not exceed the profile length {profile.length!r} m")
         if max_wavelength <= 2.0 * spacing:
-            raise _fail(owner, "max_wavelength", max_wavelength,
+            raise invalid_value(owner, "max_wavelength", max_wavelength,
                         f"must exceed 2 * spacing = {2.0 * spacing!r} m (Nyquist)")
         sections.append(signal.butter(order, 1.0 / max_wavelength, btype="highpass",
                                       fs=sample_rate, output="sos"))
     if min_wavelength is not None:
-        _check_positive_finite(owner, "min_wavelength", min_wavelength, "m")
+        check_positive_finite(owner, "min_wavelength", min_wavelength, "m")
         if min_wavelength <= 2.0 * spacing:
-            raise _fail(owner, "min_wavelength", min_wavelength,
+            raise invalid_value(owner, "min_wavelength", min_wavelength,
                         f"must exceed 2 * spacing = {2.0 * spacing!r} m (Nyquist)")
         if max_wavelength is not None and not min_wavelength < max_wavelength:
-            raise _fail(owner, "min_wavelength", min_wavelength,
+            raise invalid_value(owner, "min_wavelength", min_wavelength,
                         f"must be below max_wavelength = {max_wavelength!r} m")
         sections.append(signal.butter(order, 1.0 / min_wavelength, btype="lowpass",
                                       fs=sample_rate, output="sos"))
@@ -638,7 +638,7 @@ def write_profile_csv(
     lines = [
         "# railcosim vertical track irregularity (longitudinal level) profile",
         "# columns: distance along track (m), irregularity (m, positive DOWNWARD = rail lowered)",
-        f"{_METADATA_PREFIX} {metadata_json}",
+        f"{METADATA_PREFIX} {metadata_json}",
         "distance_m,irregularity_m",
     ]
     lines.extend(

@@ -1,6 +1,6 @@
 """``railcosim ssp``: write a case as SSP / OSP system structure files, and run an SSP.
 
-Thin front end of :mod:`railcosim.system_structure`; errors are reported without a traceback.
+Thin front end of :mod:`orchestrator.ssp`; errors are reported by the command group.
 """
 
 from __future__ import annotations
@@ -35,21 +35,13 @@ def export(case_file: Path, output: Path | None, osp_dir: Path | None, fixed_ste
            ) -> None:
     """Write the coupled system of CASE_FILE (TOML) as an SSP archive."""
     from orchestrator.case import load_case
-    from orchestrator.errors import CouplingError
+    from orchestrator.ssp import describe_case, write_osp, write_ssp
 
-    from .system_structure import describe_case, write_osp, write_ssp
-
-    try:
-        system = describe_case(load_case(case_file), name=case_file.stem)
-    except CouplingError as error:
-        raise click.ClickException(str(error)) from error
+    system = describe_case(load_case(case_file), name=case_file.stem)
     target = output if output is not None else case_file.with_suffix(".ssp")
-    try:
-        click.echo(f"SSP: {write_ssp(system, target, fixed_step=fixed_step)}")
-        if osp_dir is not None:
-            click.echo(f"OSP: {write_osp(system, osp_dir, fixed_step, copy_fmus=True)}")
-    except (OSError, ValueError) as error:
-        raise click.ClickException(str(error)) from error
+    click.echo(f"SSP: {write_ssp(system, target, fixed_step=fixed_step)}")
+    if osp_dir is not None:
+        click.echo(f"OSP: {write_osp(system, osp_dir, fixed_step, copy_fmus=True)}")
 
 
 @ssp.command("run")
@@ -63,17 +55,11 @@ def export(case_file: Path, output: Path | None, osp_dir: Path | None, fixed_ste
 def run(ssp_file: Path, output_dir: Path | None, max_step: float | None, progress: bool
         ) -> None:
     """Run SSP_FILE with the project's strong-coupling master."""
-    from orchestrator.errors import CouplingError, FmuCallError, StepSizeTooSmallError
-
-    from .system_structure import run_ssp
+    from orchestrator.ssp import run_ssp
 
     if output_dir is None:
         output_dir = ssp_file.resolve().parent / f"{ssp_file.stem}_results"
-    try:
-        result = run_ssp(ssp_file, output_dir=output_dir, progress=progress,
-                         max_step=max_step)
-    except (CouplingError, StepSizeTooSmallError, FmuCallError) as error:
-        raise click.ClickException(str(error)) from error
+    result = run_ssp(ssp_file, output_dir=output_dir, progress=progress, max_step=max_step)
     click.echo(f"{len(result.steps['step'])} steps to t = {result.time[-1]:.9g} s; "
                f"{result.mean_iterations:.2f} iterations per step; results in "
                f"{result.directory}")

@@ -31,18 +31,18 @@ def receptance(subsoil: str, bays: int, sleeper: int | None, fmin: float, fmax: 
     with columns f, re, im, abs in Hz and m/N)."""
     import numpy as np
 
-    from fmus.track_ground import MeshParameters, ParameterError, TrackParameters
-
-    from .receptance import compute_receptances, standard_points, write_receptance_csv
+    from fmus.track_ground import MeshParameters, TrackParameters
+    from railcosim.study.receptance_tables import (
+        compute_receptances,
+        standard_points,
+        write_receptance_csv,
+    )
 
     if fmax <= fmin:
         raise click.BadParameter(f"--fmax = {fmax} must exceed --fmin = {fmin}",
                                  param_hint="--fmax")
-    try:
-        params = TrackParameters.paper(subsoil, mesh=MeshParameters(bays=bays))
-        points = standard_points(params, sleeper if sleeper is not None else bays // 2)
-    except ParameterError as err:
-        raise click.ClickException(str(err)) from err
+    params = TrackParameters.paper(subsoil, mesh=MeshParameters(bays=bays))
+    points = standard_points(params, sleeper if sleeper is not None else bays // 2)
     f = np.arange(fmin, fmax + 0.5 * df, df)
     results = compute_receptances(params, f, points, tuple(dict.fromkeys(methods)))
     for (name, method), h in results.items():

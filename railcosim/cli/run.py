@@ -1,5 +1,5 @@
 """``railcosim run``, ``railcosim figures`` and ``railcosim case``: thin front ends of
-:mod:`railcosim.simulate`, :mod:`railcosim.figures` and :mod:`railcosim.runcase`."""
+:mod:`railcosim.study.simulate`, :mod:`railcosim.study.figures` and :mod:`railcosim.config`."""
 
 from __future__ import annotations
 
@@ -7,22 +7,10 @@ from pathlib import Path
 
 import click
 
-from .runcase import BUILTIN_CASES, DEFAULT_CASE
-from .summary import SETTLE_TIME
+from railcosim.config import BUILTIN_CASES, DEFAULT_CASE
+from railcosim.study.summary import SETTLE_TIME
 
 _CASE_LIST = "; ".join(BUILTIN_CASES)
-
-def _errors() -> tuple[type[Exception], ...]:
-    """The library errors the commands report without a traceback."""
-    from fmus.track_ground.parameters import ParameterError
-    from orchestrator.errors import CouplingError, FmuCallError, StepSizeTooSmallError
-
-    from .fmubuild import FmuBuildError
-    from .summary import SummaryError
-
-    return (CouplingError, StepSizeTooSmallError, FmuCallError, FmuBuildError, ParameterError,
-            SummaryError)
-
 
 _FMU_DIR = click.option(
     "--fmu-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
@@ -52,16 +40,13 @@ def run(case: str | None, output_dir: Path | None, settle_time: float, plots: bo
     ('paper-stiff-irregular': X2000 bogie, 200 km/h, 100 bays, stiff subsoil, irregular
     rail). A case file is an orchestrator case (see `railcosim cosim`) in which everything
     left out takes the default case's value. Built-in cases: """
-    from .runcase import load_run_case
-    from .simulate import run_case
+    from railcosim.config import load_run_case
+    from railcosim.study.simulate import run_case
 
-    try:
-        loaded = load_run_case(case, fmu_dir=fmu_dir, log=click.echo)
-        click.echo(f"running '{loaded.name}' ({loaded.source}) ...")
-        output = run_case(loaded, output_dir, progress=progress, plots=plots,
-                          settle_time=settle_time, log=click.echo)
-    except _errors() as error:
-        raise click.ClickException(str(error)) from error
+    loaded = load_run_case(case, fmu_dir=fmu_dir, log=click.echo)
+    click.echo(f"running '{loaded.name}' ({loaded.source}) ...")
+    output = run_case(loaded, output_dir, progress=progress, plots=plots,
+                      settle_time=settle_time, log=click.echo)
     click.echo(output.summary.text())
     click.echo(f"results in {output.directory}")
 
@@ -85,13 +70,10 @@ def figures(output_dir: Path, size: str, reuse_runs: bool, fmu_dir: Path | None,
     """Reproduce the seed paper's Figs. 3-7 (irregularity; contact force, rail displacement
     and sleeper acceleration with and without irregularities on stiff subsoil; rail
     displacement on stiff vs soft subsoil) as PNG files with their data as CSV."""
-    from .figures import reproduce_figures
+    from railcosim.study.figures import reproduce_figures
 
-    try:
-        result = reproduce_figures(output_dir, size, fmu_dir=fmu_dir, progress=progress,
-                                   reuse_runs=reuse_runs, log=click.echo)
-    except _errors() as error:
-        raise click.ClickException(str(error)) from error
+    result = reproduce_figures(output_dir, size, fmu_dir=fmu_dir, progress=progress,
+                               reuse_runs=reuse_runs, log=click.echo)
     for files in result.figures.values():
         click.echo(f"{files.png}  (data: {files.csv.name})")
     click.echo(f"summaries of the runs: {result.summary_file}")
@@ -105,7 +87,7 @@ def figures(output_dir: Path, size: str, reuse_runs: bool, fmu_dir: Path | None,
 def case(name: str, output: Path | None) -> None:
     """Print a built-in case as a complete, commented case file (every parameter with its
     unit), to edit and run with `railcosim run FILE`."""
-    from .runcase import case_file_text
+    from railcosim.config import case_file_text
 
     text = case_file_text(name)
     if output is None:

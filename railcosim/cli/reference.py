@@ -2,7 +2,7 @@
 co-simulation case file, written in the co-simulation's result format.
 
 Thin front end: the work is done by :func:`railcosim.reference.run_reference`; its errors are
-reported here.
+reported by the command group.
 """
 
 from __future__ import annotations
@@ -31,24 +31,19 @@ def reference(case_file: Path, method: str, output_dir: Path | None, step: float
               ) -> None:
     """Solve the coupled problem of CASE_FILE (a co-simulation case, TOML) without
     co-simulation, for comparison with `railcosim cosim CASE_FILE`."""
-    from orchestrator.errors import CaseError
-
-    from . import CaseDefinitionError, run_reference
+    from railcosim.reference import run_reference
 
     settings = None
     if step is not None:
         if method == "monolithic":
-            from .monolithic import MonolithicSettings
+            from railcosim.reference.monolithic import MonolithicSettings
 
             settings = MonolithicSettings(max_step=step)
         else:
-            from .unreduced import UnreducedSettings
+            from railcosim.reference.unreduced import UnreducedSettings
 
             settings = UnreducedSettings(step=step)
-    try:
-        run = run_reference(case_file, method, output_dir, settings)
-    except (CaseError, CaseDefinitionError, ValueError, OSError, RuntimeError) as error:
-        raise click.ClickException(str(error)) from error
+    run = run_reference(case_file, method, output_dir, settings)
     totals = run.totals
     steps = max(1, len(run.result.steps["step"]))
     click.echo(f"{method}: {int(totals['internal_steps'])} internal steps to t = "

@@ -44,10 +44,10 @@ from pathlib import Path, PurePosixPath
 from typing import Any
 from xml.etree import ElementTree
 
-from orchestrator.case import Case, parse_case
-from orchestrator.connections import Connection, connect_by_name
-from orchestrator.errors import CaseError, CouplingError
-from orchestrator.slave import VariableInfo
+from .case import Case, parse_case
+from .connections import Connection, connect_by_name
+from .errors import CaseError, CouplingError, SettingsError
+from .slave import VariableInfo
 
 __all__ = [
     "Component",
@@ -128,7 +128,7 @@ class CoupledSystem:
 def _read_fmu(path: Path) -> tuple[dict[str, VariableInfo], dict[str, dict[str, float] | None]]:
     from fmpy import read_model_description
 
-    from orchestrator.fmu import FmuSlave
+    from .fmu import FmuSlave
 
     md = read_model_description(str(path), validate=False)
     units: dict[str, dict[str, float] | None] = {}
@@ -421,7 +421,7 @@ def ssd_element(system: CoupledSystem, fixed_step: float | None = None) -> Eleme
 def _check_step(step: float) -> None:
     if isinstance(step, bool) or not isinstance(step, (int, float)) or not (
             math.isfinite(step) and step > 0):
-        raise ValueError(f"fixed_step = {step!r} s: must be a finite number > 0")
+        raise SettingsError(f"fixed_step = {step!r} s: must be a finite number > 0")
 
 
 def write_ssp(system: CoupledSystem, path: str | Path, fixed_step: float | None = None
@@ -433,7 +433,7 @@ def write_ssp(system: CoupledSystem, path: str | Path, fixed_step: float | None 
     """
     path = Path(path)
     if path.suffix != ".ssp":
-        raise ValueError(f"SSP file {path}: the name must end in .ssp")
+        raise SettingsError(f"SSP file {path}: the name must end in .ssp")
     root = ssd_element(system, fixed_step)
     path.parent.mkdir(parents=True, exist_ok=True)
     resources = _resource_names(system)
@@ -690,7 +690,7 @@ def run_ssp(path: str | Path, output_dir: str | Path | None = None, progress: bo
     The archive is extracted into a temporary folder for the run. ``output_dir``: where the
     master writes results.csv, steps.csv and results.mat (none if None).
     """
-    from orchestrator.api import run_case
+    from .api import run_case
 
     with tempfile.TemporaryDirectory(prefix="railcosim_ssp_") as folder:
         case = read_ssp(path, folder, max_step=max_step)

@@ -18,7 +18,7 @@ if TYPE_CHECKING:
     from matplotlib.axes import Axes
     from matplotlib.figure import Figure
 
-    from .simulate import RunOutput
+    from railcosim.study.simulate import RunOutput
 
 __all__ = ["new_figure", "plot_run", "save_figure", "mark_times"]
 

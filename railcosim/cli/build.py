@@ -1,4 +1,4 @@
-"""``railcosim build``: build the project's FMUs (thin front end of railcosim.fmubuild)."""
+"""``railcosim build``: build the project's FMUs (thin front end of railcosim.build.fmubuild)."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ DEFAULT_OUT_DIR = Path("build") / "fmus"
 )
 def build(names: tuple[str, ...], out_dir: Path) -> None:
     """Build FMUs of the project (vehicle, ... or all) and check them with fmpy validate."""
-    from .fmubuild import PROJECT_FMUS, FmuBuildError, build_project_fmu
+    from railcosim.build.fmubuild import PROJECT_FMUS, build_project_fmu
 
     selected = list(PROJECT_FMUS) if not names or "all" in names else list(dict.fromkeys(names))
     unknown = [name for name in selected if name not in PROJECT_FMUS]
@@ -31,8 +31,5 @@ def build(names: tuple[str, ...], out_dir: Path) -> None:
             param_hint="NAME",
         )
     for name in selected:
-        try:
-            path = build_project_fmu(name, out_dir)
-        except FmuBuildError as error:
-            raise click.ClickException(str(error)) from error
+        path = build_project_fmu(name, out_dir)
         click.echo(f"built {name}: {path}")

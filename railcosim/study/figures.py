@@ -24,8 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .plots import column_csv, mark_times, new_figure, save_figure
-from .simulate import RunOutput, run_case
+from fmus.common.errors import ParameterError
+from railcosim.study.plots import column_csv, mark_times, new_figure, save_figure
+from railcosim.study.simulate import RunOutput, run_case
 
 __all__ = ["FIGURE_RUNS", "FigureFiles", "make_paper_figures", "reproduce_figures"]
 
@@ -216,11 +217,11 @@ def reproduce_figures(
     ``case.toml`` equal to the case's, and a ``summary.json``) is read back instead of run
     again, so the figures can be redrawn in seconds.
     """
-    from .runcase import load_run_case
-    from .simulate import load_run_output
+    from railcosim.config import load_run_case
+    from railcosim.study.simulate import load_run_output
 
     if size not in ("paper", "ci"):
-        raise ValueError(f"size = {size!r}: must be 'paper' or 'ci'")
+        raise ParameterError(f"size = {size!r}: must be 'paper' or 'ci'")
     directory = Path(directory)
     cases = {name: load_run_case(f"{size}-{name}", fmu_dir=fmu_dir, fmu_paths=fmu_paths,
                                  log=log) for name in FIGURE_RUNS}

@@ -1,0 +1,114 @@
+"""Built-in cases of ``railcosim run``: the seed paper's four runs and their CI-sized versions.
+
+Section 4 of the seed paper: an X2000 bogie at 200 km/h over 100 sleeper bays on stiff or soft
+subsoil, with the default irregularity or a smooth rail, probes at sleeper 30. The CI size is
+30 bays, probes at sleeper 15, a 0.16 s run. Each case is TOML-shaped data in the
+orchestrator's case format without FMU paths (:mod:`railcosim.config.case` completes it).
+"""
+
+from __future__ import annotations
+
+import copy
+from typing import Any
+
+from orchestrator.errors import CaseError
+
+from .merge import merge_defaults
+
+PAPER_SPEED = 200.0 / 3.6
+"""Train speed of the paper's runs, 200 km/h (m/s)."""
+
+DEFAULT_CASE = "paper-stiff-irregular"
+"""The case ``railcosim run`` runs without an argument."""
+
+REQUIRED_RECORDS: tuple[str, ...] = (
+    "track.probe.rail_at_sleeper.z",
+    "track.probe.sleeper.z",
+    "track.probe.sleeper.az",
+    "track.probe.soil_surface.z",
+    "track.contact[1].irregularity",
+    "track.contact[2].irregularity",
+    "track.contact[1].rail_deflection",
+    "track.contact[2].rail_deflection",
+)
+"""Track outputs recorded in every railcosim run (with the instance name of the project's
+track FMU in place of 'track'); the contact forces and positions are interface variables and
+recorded anyway."""
+
+# The paper case in the orchestrator's format, without the FMU paths. Only values that differ
+# from the FMUs' own defaults are set here; the FMU defaults are Table 1 and Section 4.
+_PAPER: dict[str, Any] = {
+    "simulation": {"start_time": 0.0, "stop_time": 0.4},
+    "step": {"max_step": 1.0e-4},
+    "coupling": {
+        "interface": ["contact[*].*"],
+        "tolerance": [{"unit": "N", "atol": 1.0e-3, "rtol": 1.0e-6}],
+    },
+    "fmu": [
+        # Track first: with Gauss-Seidel the master then iterates only the track's inputs
+        # (wheel positions, which are prescribed, and forces): 3.3 passes per step against
+        # 4.4 with the vehicle first (measured on this case).
+        {"name": "track", "parameters": {
+            "subsoil": "stiff", "bays": 100, "irregularity": "default",
+            "probe_sleeper": 30, "probe_rail_x": 19.5, "probe_soil_x": 19.175,
+        }},
+        # 9.0023 m, not 9.0: at 55.556 m/s and outputs every 1e-4 s a start at 9.0 m puts a
+        # wheel exactly on a rail node (a sleeper) at some output times, where the rail slope
+        # and rail_vz jump and the sleeper acceleration of the modal and the FE model differ
+        # by 1-2 % (the FE moving load's slope jump there excites rail modes far above the
+        # modal cut-off; docs/reference.md); 2.3 mm later every crossing falls between outputs
+        {"name": "vehicle", "parameters": {"speed": PAPER_SPEED,
+                                           "first_wheel_position": 9.0023}},
+    ],
+    "output": {"interval": 1.0e-4, "variables": list(REQUIRED_RECORDS), "mat": True,
+               "progress": True},
+}
+
+# CI size: 30 bays (19.5 m), probes at sleeper 15 (9.425 m), wheels from 5.5023 m and 2.6023 m
+# to 14.4 m and 11.5 m, so both pass sleeper 15 and stay 2.6 m or more from the track ends (the
+# 2.3 mm past 5.5 m keep the rail-node crossings off the output times, as in the paper case).
+_CI: dict[str, Any] = {
+    "simulation": {"stop_time": 0.16},
+    "fmu": [
+        {"name": "track", "parameters": {"bays": 30, "probe_sleeper": 15,
+                                         "probe_rail_x": 9.75, "probe_soil_x": 9.425}},
+        {"name": "vehicle", "parameters": {"first_wheel_position": 5.5023}},
+    ],
+}
+
+_DESCRIPTIONS = {
+    "paper": "the seed paper's Section 4 run: X2000 bogie at 200 km/h over a 100-bay track, "
+             "probes at sleeper 30",
+    "ci": "CI-sized version of the paper's run: 30 bays, probes at sleeper 15, 0.16 s",
+}
+
+
+def _variant(size: str, subsoil: str, irregular: bool) -> dict[str, Any]:
+    data = copy.deepcopy(_PAPER)
+    if size == "ci":
+        data = merge_defaults(_CI, data)
+    track = data["fmu"][0]["parameters"]
+    track["subsoil"] = subsoil
+    track["irregularity"] = "default" if irregular else "none"
+    return data
+
+
+BUILTIN_CASES: dict[str, str] = {
+    f"{size}-{subsoil}-{kind}": (
+        f"{_DESCRIPTIONS[size]}; {subsoil} subsoil; "
+        + ("with the default irregularity (6 mm peak)" if kind == "irregular"
+           else "smooth rail (no irregularity)"))
+    for size in ("paper", "ci") for subsoil in ("stiff", "soft")
+    for kind in ("irregular", "smooth")
+}
+"""Built-in case name -> what it is."""
+
+
+def builtin_case_data(name: str = DEFAULT_CASE) -> dict[str, Any]:
+    """The TOML-shaped data of a built-in case (a fresh copy)."""
+    if name not in BUILTIN_CASES:
+        raise CaseError([f"unknown built-in case {name!r}; built-in cases: "
+                         f"{', '.join(BUILTIN_CASES)}"], name)
+    size, subsoil, kind = name.split("-")
+    return _variant(size, subsoil, kind == "irregular")
+

@@ -1,0 +1,306 @@
+"""Loading a case of ``railcosim run``: the orchestrator's TOML case format plus the paper's
+defaults, completed and validated.
+
+A railcosim case is an ordinary co-simulation case (``orchestrator.case``: ``[simulation]``,
+``[step]``, ``[coupling]``, ``[[fmu]]``, ``[output]``) in which anything left out takes the
+value of the default paper case (Section 4 of the seed paper: an X2000 bogie at 200 km/h over
+100 sleeper bays on stiff subsoil with the default irregularity, probes at sleeper 30):
+
+* tables are merged key by key over the default case; arrays (``variables``, ``interface``,
+  ``[[coupling.tolerance]]``) replace the default's;
+* ``[[fmu]]``: the case couples the project's two FMUs, instances ``track`` and ``vehicle``
+  (in this Gauss-Seidel order). An entry named ``vehicle`` or ``track`` WITHOUT a ``path`` is
+  the project's FMU (built if needed, :mod:`railcosim.build.project_fmus`) and its ``parameters``
+  are merged over the default case's; an entry with a path replaces the default one and is
+  taken as written. The FMUs are the case's entries in their order, followed by the default
+  ones it does not name (so a case that only sets ``subsoil = "soft"`` on ``track`` still has
+  the vehicle);
+* the track's ``initial_speed`` defaults to the vehicle's ``speed``, a relative
+  ``irregularity`` file path is relative to the case file (as FMU paths are), and the outputs
+  the summary and the plots need are always recorded.
+
+The result of the merge is a complete orchestrator case: :func:`load_run_case` writes it to
+the results folder (``case.toml``), where ``railcosim cosim`` and ``railcosim reference``
+take it as it is.
+
+Validation, with every problem reported at once as ``orchestrator.errors.CaseError``:
+
+1. keys, types of the case tables and missing files: the orchestrator's case loader;
+2. names and types of the FMU parameters: against the FMU's own modelDescription.xml;
+3. values (ranges, choices, the irregularity file, wheels on the track and on the profile,
+   probe points): :func:`railcosim.reference.case.case_from_cosim`, which sets the parameters
+   through the FMU cores' own setters and builds their validated parameter objects in-process.
+   The parameter mapping therefore exists once, in the FMU cores.
+
+Built-in cases (:data:`BUILTIN_CASES`): ``paper-<subsoil>-<irregular|smooth>`` for the
+paper's four runs and ``ci-<subsoil>-<irregular|smooth>``, CI-sized versions (30 bays, probes
+at sleeper 15, a 0.16 s run).
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+import sys
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from orchestrator.case import Case, parse_case
+from orchestrator.errors import CaseError
+from railcosim.build.project_fmus import FMU_INSTANCE_NAMES, ensure_project_fmus
+
+from .builtin import BUILTIN_CASES, DEFAULT_CASE, PAPER_SPEED, REQUIRED_RECORDS, builtin_case_data
+from .merge import merge_defaults
+from .toml_writer import toml_text
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["RunCase", "complete_case", "load_run_case"]
+
+
+def _project_entries(data: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
+    """Instance name -> [[fmu]] entry, for the entries that are project FMUs (no path)."""
+    found = {}
+    for entry in data.get("fmu", []) if isinstance(data.get("fmu"), list) else []:
+        if isinstance(entry, dict) and entry.get("name") in FMU_INSTANCE_NAMES \
+                and "path" not in entry:
+            found[entry["name"]] = entry
+    return found
+
+
+def complete_case(data: dict[str, Any], base: Path) -> None:
+    """Derived defaults: track initial_speed, irregularity path, required records."""
+    entries = _project_entries(data)
+    track = entries.get("track")
+    if track is not None and isinstance(track.get("parameters"), dict):
+        parameters = track["parameters"]
+        vehicle = entries.get("vehicle", {}).get("parameters", {})
+        speed = vehicle.get("speed", PAPER_SPEED) if isinstance(vehicle, dict) else None
+        if "initial_speed" not in parameters and isinstance(speed, (int, float)) \
+                and not isinstance(speed, bool):
+            parameters["initial_speed"] = float(speed)
+        source = parameters.get("irregularity")
+        if isinstance(source, str) and source.strip().lower() not in ("", "none", "default"):
+            path = Path(source)
+            parameters["irregularity"] = str(path if path.is_absolute() else
+                                             (base / path).resolve())
+    output = data.get("output")
+    if track is not None and isinstance(output, dict) and \
+            isinstance(output.get("variables", []), list):
+        wanted = [name.replace("track.", f"{track['name']}.", 1) for name in REQUIRED_RECORDS]
+        output["variables"] = list(dict.fromkeys([*output.get("variables", []), *wanted]))
+
+
+# --------------------------------------------------------------------------------------------
+# The validated case
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RunCase:
+    """A validated railcosim case.
+
+    Attributes:
+        name: the built-in name or the case file's stem.
+        source: the case file, or 'built-in'.
+        data: the complete case as run (orchestrator format, absolute FMU paths).
+        cosim: the orchestrator's case (``orchestrator.case.Case``).
+        problem: the physics of the run as the reference solvers see it
+            (``railcosim.reference.case.ReferenceCase``: vehicle and track parameters, speed,
+            irregularity, probes, instance names).
+    """
+
+    name: str
+    source: str
+    data: dict[str, Any]
+    cosim: Case
+    problem: Any
+
+    @property
+    def vehicle_name(self) -> str:
+        """Instance name of the project's vehicle FMU in this case."""
+        return self.problem.instance_names[0]
+
+    @property
+    def track_name(self) -> str:
+        """Instance name of the project's track-ground FMU in this case."""
+        return self.problem.instance_names[1]
+
+    @property
+    def irregular(self) -> bool:
+        """True if the rail has an irregularity profile."""
+        return self.problem.surface.profile is not None
+
+    @property
+    def subsoil_label(self) -> str:
+        """'rigid' or the bottom subsoil layer's Young's modulus, e.g. 'E = 1.2e+09 Pa'."""
+        track = self.problem.track
+        if not track.subsoil.enabled:
+            return "rigid"
+        modulus = track.subsoil.layers[-1].youngs_modulus
+        return f"E = {modulus:.3g} Pa"
+
+    def toml(self) -> str:
+        """The complete case as TOML (what ``case.toml`` in the results folder holds)."""
+        return toml_text(self.data, header=[
+            f"railcosim case '{self.name}' as run (source: {self.source}).",
+            "Complete orchestrator case: railcosim cosim / railcosim reference take it as is."])
+
+
+_TYPE_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "Real": (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool), "a number"),
+    "Integer": (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+    "Enumeration": (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+    "Boolean": (lambda v: isinstance(v, bool), "true or false"),
+    "String": (lambda v: isinstance(v, str), "a string"),
+}
+
+
+def _check_parameter_types(case: Case, problems: list[str]) -> dict[str, dict[str, object]]:
+    """Check every FMU parameter's name and type against the FMU's modelDescription.xml;
+    return the start values that passed."""
+    from fmpy import read_model_description
+
+    good: dict[str, dict[str, object]] = {}
+    for fmu_name, path in case.fmus.items():
+        values = case.start_values.get(fmu_name, {})
+        if not values:
+            continue
+        variables = {v.name: v for v in read_model_description(str(path)).modelVariables}
+        settable = [n for n, v in variables.items() if v.causality == "parameter"]
+        good[fmu_name] = {}
+        for key, value in values.items():
+            where = f"[[fmu]] '{fmu_name}'.parameters.{key}"
+            variable = variables.get(key)
+            if variable is None or variable.causality != "parameter":
+                close = difflib.get_close_matches(key, settable, n=3)
+                hint = f" (did you mean {', '.join(close)}?)" if close else ""
+                problems.append(f"{where}: unknown parameter of FMU {path.name}{hint}; "
+                                f"parameters: {', '.join(settable)}")
+                continue
+            check, kind = _TYPE_CHECKS.get(variable.type, (lambda v: True, ""))
+            if not check(value):
+                unit = variable.unit or (variable.declaredType.unit
+                                         if variable.declaredType is not None else None)
+                problems.append(f"{where} = {value!r}: wrong type, must be {kind}"
+                                + (f" (in {unit})" if unit else ""))
+                continue
+            if variable.type == "Real" and not math.isfinite(value):
+                problems.append(f"{where} = {value!r}: must be a finite number")
+                continue
+            good[fmu_name][key] = value
+    return good
+
+
+def _isolated_value_problems(case: Case, values: Mapping[str, Mapping[str, object]],
+                             problems: list[str]) -> dict[str, dict[str, object]]:
+    """Range check of each model parameter of the project FMUs on its own (the others at
+    their defaults), through the FMU cores: the cores stop at the first bad field, and a case
+    with several should hear of all of them. Returns the values that passed."""
+    from fmpy import read_model_description
+
+    from fmus.track_ground.fmu_core import MODEL_PARAMETER_NAMES, TrackFmuCore, model_parameters
+    from fmus.vehicle.fmu_core import VehicleFmuCore
+    from railcosim.reference.case import TRACK_MODEL_NAME, VEHICLE_MODEL_NAME
+
+    good = {name: dict(v) for name, v in values.items()}
+    for fmu_name, path in case.fmus.items():
+        given = values.get(fmu_name, {})
+        model = read_model_description(str(path)).modelName
+        for key, value in given.items():
+            try:
+                if model == TRACK_MODEL_NAME and key in MODEL_PARAMETER_NAMES:
+                    core = TrackFmuCore()
+                    core.set_parameter(key, value)
+                    model_parameters({key: core.parameter_values()[key]})
+                elif model == VEHICLE_MODEL_NAME:
+                    core = VehicleFmuCore()
+                    setter = {spec.name: setter for spec, _, setter in core.variables()}[key]
+                    setter(value)
+                    core.parameters()
+            except (TypeError, ValueError) as error:
+                problems.append(f"[[fmu]] '{fmu_name}'.parameters.{key} = {value!r}: {error}")
+                del good[fmu_name][key]
+    return good
+
+
+def _read(source: str | Path | None) -> tuple[str, str, dict[str, Any], Path]:
+    """(name, source text, user data, base folder) of a case argument."""
+    if source is None:
+        source = DEFAULT_CASE
+    text = str(source)
+    if text in BUILTIN_CASES:
+        return text, "built-in", builtin_case_data(text), Path.cwd()
+    path = Path(source)
+    if path.suffix.lower() != ".toml" and not path.exists():
+        raise CaseError([f"{text!r} is neither a case file nor a built-in case; built-in "
+                         f"cases: {', '.join(BUILTIN_CASES)}"], text)
+    if not path.is_file():
+        raise CaseError([f"case file {path} does not exist"], text)
+    try:
+        data = tomllib.loads(path.read_text())
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise CaseError([f"not valid TOML: {error}"], text) from error
+    return path.stem, str(path), data, path.resolve().parent
+
+
+def load_run_case(
+    source: str | Path | None = None,
+    *,
+    fmu_dir: str | Path | None = None,
+    fmu_paths: Mapping[str, str | Path] | None = None,
+    log: Callable[[str], None] | None = None,
+) -> RunCase:
+    """Read, complete and validate a railcosim case.
+
+    Args:
+        source: a TOML case file, the name of a built-in case, or None for
+            :data:`DEFAULT_CASE`.
+        fmu_dir: folder of the project FMUs built on demand (default:
+            :func:`railcosim.build.project_fmus.default_fmu_dir`).
+        fmu_paths: use these FMUs for the project's instances instead ({'vehicle': path,
+            'track': path}); nothing is built then.
+        log: receives a line for every FMU built.
+
+    Raises:
+        CaseError: every problem found, each naming the key, the value and what is allowed.
+    """
+    name, where, user, base = _read(source)
+    defaults = builtin_case_data(DEFAULT_CASE)
+    data = merge_defaults(user, defaults) if where != "built-in" else user
+    complete_case(data, base)
+    project = _project_entries(data)
+    if project:
+        given = {k: Path(v) for k, v in (fmu_paths or {}).items()}
+        missing = [FMU_INSTANCE_NAMES[k] for k in project if k not in given]
+        built = ensure_project_fmus(fmu_dir, missing, log=log) if missing else {}
+        for instance, entry in project.items():
+            path = given.get(instance) or built[FMU_INSTANCE_NAMES[instance]]
+            entry["path"] = str(Path(path).resolve())
+    cosim = parse_case(data, base, where)  # keys, table types, files
+
+    from railcosim.reference.case import CaseDefinitionError, case_from_cosim
+
+    problems: list[str] = []
+    good = _check_parameter_types(cosim, problems)
+    good = _isolated_value_problems(cosim, {**cosim.start_values, **good}, problems)
+    # the combined checks (wheels on the track and the profile, probes, irregularity file)
+    # on the values that passed, so that each problem is reported once
+    checked = replace(cosim, start_values=good)
+    try:
+        problem = case_from_cosim(checked, where)
+    except CaseDefinitionError as error:
+        problems.extend(error.problems)
+        problem = None
+    if problems:
+        raise CaseError(problems, where)
+    # the orchestrator resolved the FMU paths; keep them absolute in the data as run
+    for entry in data["fmu"]:
+        entry["path"] = str(cosim.fmus[entry["name"]])
+    return RunCase(name=name, source=where, data=data, cosim=cosim, problem=problem)
+
+
