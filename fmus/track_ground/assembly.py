@@ -274,6 +274,12 @@ class _Coo:
         self.cols.append(np.tile(dofs, (1, dofs.shape[1])).ravel())
         self.vals.append(ke.reshape(dofs.shape[0], -1).ravel())
 
+    def add_triplets(self, A: sp.coo_matrix) -> None:
+        """Append the entries of a COO matrix as they are (duplicates summed at the end)."""
+        self.rows.append(A.row)
+        self.cols.append(A.col)
+        self.vals.append(A.data)
+
     def matrix(self, n: int) -> sp.csr_matrix:
         if not self.rows:
             return sp.csr_matrix((n, n))
@@ -364,17 +370,8 @@ def _soil_elements(params: TrackParameters, mesh: TrackMesh, kc: _Coo, mc: _Coo,
         mc.add(dofs, me)
         cc.add(dofs, a * me + b * ke)
 
-    if soil.sides == "viscous":
-        # Lysmer-Kuhlemeyer dashpots on both vertical ends, lumped to the nodes.
-        for col in (0, nx):
-            for row in range(zs.size - 1):
-                layer = soil.layers[mesh.soil_layer_of_row[row]]
-                half = 0.5 * (zs[row + 1] - zs[row]) * soil.width
-                for r in (row, row + 1):
-                    cc.add(np.array([[mesh.soil_u[r, col]]]),
-                           np.array([[layer.density * layer.p_wave_speed * half]]))
-                    cc.add(np.array([[mesh.soil_w[r, col]]]),
-                           np.array([[layer.density * layer.shear_wave_speed * half]]))
+    for boundary in soil.boundaries:
+        cc.add_triplets(boundary.dashpots(mesh, soil))
 
 
 def assemble(params: TrackParameters) -> TrackSystem:
@@ -385,18 +382,10 @@ def assemble(params: TrackParameters) -> TrackSystem:
     n_full = mesh.n_full
     fixed = np.zeros(n_full, dtype=bool)
     tied = np.zeros(n_full, dtype=bool)
-    ends = [0, mesh.rail_x.size - 1]
-    if params.mesh.rail_ends in ("pinned", "clamped"):
-        fixed[mesh.rail_w[ends]] = True
-    if params.mesh.rail_ends == "clamped":
-        fixed[mesh.rail_theta[ends]] = True
+    fixed[params.mesh.rail_ends.fixed_dofs(mesh)] = True
     if params.subsoil.enabled:
-        fixed[mesh.soil_u[-1]] = True
-        fixed[mesh.soil_w[-1]] = True
-        if params.subsoil.sides in ("roller", "fixed"):
-            fixed[mesh.soil_u[:, [0, -1]].ravel()] = True
-        if params.subsoil.sides == "fixed":
-            fixed[mesh.soil_w[:, [0, -1]].ravel()] = True
+        for boundary in params.subsoil.boundaries:
+            fixed[boundary.fixed_dofs(mesh)] = True
         tied[mesh.ballast[:, -1]] = True
     else:
         fixed[mesh.ballast[:, -1]] = True

@@ -390,7 +390,7 @@ def _partition_soil(system: TrackSystem) -> tuple[np.ndarray, np.ndarray, np.nda
     """Split the free dofs into (non-soil, soil interface, soil interior).
 
     The interface holds the soil dofs that touch the track (the surface under the ballast)
-    and, with viscous side boundaries, the dofs carrying the boundary dashpots: their damping
+    and the dofs carrying boundary dashpots (``SoilBoundary.dashpot_dofs``): their damping
     is not proportional to the soil's M and K, and keeping them physical lets the damping
     augmentation represent the response of the truncated soil modes to the dashpot forces.
     """
@@ -408,10 +408,9 @@ def _partition_soil(system: TrackSystem) -> tuple[np.ndarray, np.ndarray, np.nda
     soil_idx = np.flatnonzero(soil)
     interface = np.zeros(n, dtype=bool)
     interface[soil_idx[touched]] = True
-    if system.params.subsoil.sides == "viscous":
-        for ids in (mesh.soil_u[:, [0, -1]].ravel(), mesh.soil_w[:, [0, -1]].ravel()):
-            f = system.free_index[ids]
-            interface[f[f >= 0]] = True
+    for boundary in system.params.subsoil.boundaries:
+        f = system.free_index[boundary.dashpot_dofs(mesh, system.params.subsoil)]
+        interface[f[f >= 0]] = True
     return track, np.flatnonzero(interface), np.flatnonzero(soil & ~interface)
 
 

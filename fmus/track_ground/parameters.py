@@ -15,8 +15,22 @@ All dataclasses are frozen and validate themselves on construction: an invalid v
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, fields, is_dataclass, replace
 from typing import Any
+
+from .boundaries import (
+    BottomBoundary,
+    Boundary,
+    FixedBottom,
+    FreeRailEnds,
+    RailEnds,
+    SideBoundary,
+    SoilBoundary,
+    ViscousSides,
+    rail_end_boundary,
+    side_boundary,
+)
+from .errors import ParameterError
 
 __all__ = [
     "ParameterError",
@@ -36,10 +50,6 @@ __all__ = [
 STIFF_SUBSOIL_MODULUS = 1.2e9
 #: Young's modulus of the bottom subsoil layer for the paper's 'soft' ground, Pa (Section 4).
 SOFT_SUBSOIL_MODULUS = 1.2e7
-
-
-class ParameterError(ValueError):
-    """An invalid model parameter; the message names the field, the value and what is allowed."""
 
 
 def _check(owner: str, name: str, value: Any, *, positive: bool = False,
@@ -297,12 +307,12 @@ class SubsoilParameters:
             half the width over which the load of a 2.5 m sleeper has spread at the bottom of
             0.35 m of ballast at 35 deg (2.5 + 2*0.35*tan 35 = 2.99 m).
         enabled: False puts the ballast on a rigid base (the original DIFF track model).
-        sides: boundary at the two vertical ends of the section: 'viscous' (dashpots of
-            Lysmer & Kuhlemeyer 1969, J. Eng. Mech. Div. ASCE 95:859-877: normal rho c_p and
-            tangential rho c_s per unit area, absorbing waves that leave the section), 'roller'
-            (horizontal displacement fixed), 'fixed' or 'free'. The bottom of the last layer is
-            always fixed (bedrock under the paper's 8 m of soil); a viscous bottom alone would
-            leave the static problem without support.
+        sides: boundary at the two vertical ends of the section, a ``SideBoundary``
+            (module ``boundaries``) or its name: 'viscous' (dashpots of Lysmer & Kuhlemeyer
+            1969, J. Eng. Mech. Div. ASCE 95:859-877: normal rho c_p and tangential rho c_s
+            per unit area, absorbing waves that leave the section), 'roller' (horizontal
+            displacement fixed), 'fixed' or 'free'. A name is replaced by its object on
+            construction. The bottom of the last layer is always fixed (``bottom``).
         damping_band: (f1, f2) Hz, the frequencies at which the Rayleigh damping equals each
             layer's damping ratio. (5, 50) Hz: the band where the subgrade matters for the
             track (Knothe & Wu 1998: little influence above about 250 Hz); above 50 Hz the
@@ -314,7 +324,7 @@ class SubsoilParameters:
         STIFF_SUBSOIL_MODULUS))
     width: float = 1.5
     enabled: bool = True
-    sides: str = "viscous"
+    sides: SideBoundary = ViscousSides()
     damping_band: tuple[float, float] = (5.0, 50.0)
 
     def __post_init__(self) -> None:
@@ -329,7 +339,7 @@ class SubsoilParameters:
         _check("subsoil", "width", self.width, positive=True)
         if not isinstance(self.enabled, bool):
             raise ParameterError(f"subsoil.enabled = {self.enabled!r}: must be true or false")
-        _check_choice("subsoil", "sides", self.sides, ("viscous", "roller", "fixed", "free"))
+        object.__setattr__(self, "sides", side_boundary(self.sides, "subsoil.sides"))
         if len(self.damping_band) != 2:
             raise ParameterError(f"subsoil.damping_band = {self.damping_band!r}: must be "
                                  "two frequencies (f1, f2) in Hz")
@@ -339,6 +349,19 @@ class SubsoilParameters:
         if not f2 > f1:
             raise ParameterError(f"subsoil.damping_band = {self.damping_band!r}: f2 must be "
                                  "greater than f1")
+
+    @property
+    def bottom(self) -> BottomBoundary:
+        """Boundary under the last layer: always ``FixedBottom`` (bedrock under the paper's
+        8 m of soil; a viscous bottom alone would leave the static problem without support).
+        A property, not a field, so that the parameters and their cache key stay as they are
+        until a second bottom exists."""
+        return FixedBottom()
+
+    @property
+    def boundaries(self) -> tuple[SoilBoundary, ...]:
+        """Every boundary of the soil section: (sides, bottom)."""
+        return (self.sides, self.bottom)
 
     @property
     def depth(self) -> float:
@@ -367,15 +390,16 @@ class MeshParameters:
         soil_elements_per_bay: bilinear quads along the track per sleeper bay (>= 1).
         soil_element_depth: m, target height of the soil quads; each layer gets
             ceil(thickness / soil_element_depth) rows.
-        rail_ends: boundary condition of the rail at both ends: 'free', 'pinned' (w = 0) or
-            'clamped' (w = 0 and rotation = 0).
+        rail_ends: boundary condition of the rail at both ends, a ``RailEnds`` (module
+            ``boundaries``) or its name: 'free', 'pinned' (w = 0) or 'clamped' (w = 0 and
+            rotation = 0). A name is replaced by its object on construction.
     """
 
     bays: int = 100
     rail_elements_per_bay: int = 4
     soil_elements_per_bay: int = 2
     soil_element_depth: float = 0.5
-    rail_ends: str = "free"
+    rail_ends: RailEnds = FreeRailEnds()
 
     def __post_init__(self) -> None:
         _check("mesh", "bays", self.bays, integer=True, minimum=1)
@@ -384,7 +408,7 @@ class MeshParameters:
         _check("mesh", "soil_elements_per_bay", self.soil_elements_per_bay, integer=True,
                minimum=1)
         _check("mesh", "soil_element_depth", self.soil_element_depth, positive=True)
-        _check_choice("mesh", "rail_ends", self.rail_ends, ("free", "pinned", "clamped"))
+        object.__setattr__(self, "rail_ends", rail_end_boundary(self.rail_ends, "mesh.rail_ends"))
 
 
 @dataclass(frozen=True)
@@ -424,8 +448,9 @@ class TrackParameters:
         return replace(cls(subsoil=ground), **overrides)
 
     def to_dict(self) -> dict[str, Any]:
-        """Plain nested dict of every parameter (for hashing, TOML and reports)."""
-        return asdict(self)
+        """Plain nested dict of every parameter (for hashing, TOML and reports); a boundary
+        appears as its name (``Boundary.to_value``), as the string fields did before."""
+        return _plain(self)
 
     @property
     def track_length(self) -> float:
@@ -441,3 +466,15 @@ class TrackParameters:
             raise ParameterError(f"sleeper index = {k!r}: must be an integer in "
                                  f"1..{self.mesh.bays}")
         return (k - 0.5) * self.sleeper.spacing
+
+
+def _plain(value: Any) -> Any:
+    """``dataclasses.asdict`` that writes boundary objects as their ``to_value``: asdict alone
+    would give every field-less boundary the same empty dict (and one cache key)."""
+    if isinstance(value, Boundary):
+        return value.to_value()
+    if is_dataclass(value):
+        return {f.name: _plain(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, (tuple, list)):
+        return type(value)(_plain(v) for v in value)
+    return value
