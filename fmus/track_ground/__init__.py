@@ -4,6 +4,20 @@ Pure numpy/scipy; the track FMU, the reference solvers and the tests import this
 """
 
 from .assembly import TrackSystem, assemble, build_mesh
+from .boundaries import (
+    ClampedRailEnds,
+    FixedBottom,
+    FixedSides,
+    FreeRailEnds,
+    FreeSides,
+    PinnedRailEnds,
+    RailEnds,
+    RollerSides,
+    SideBoundary,
+    ViscousSides,
+    rail_end_boundary,
+    side_boundary,
+)
 from .parameters import (
     BallastParameters,
     MeshParameters,
@@ -20,4 +34,7 @@ __all__ = [
     "BallastParameters", "MeshParameters", "PadParameters", "ParameterError", "RailParameters",
     "SleeperParameters", "SoilLayer", "SubsoilParameters", "TrackParameters", "TrackSystem",
     "assemble", "build_mesh",
+    "SideBoundary", "ViscousSides", "RollerSides", "FixedSides", "FreeSides", "FixedBottom",
+    "RailEnds", "FreeRailEnds", "PinnedRailEnds", "ClampedRailEnds", "side_boundary",
+    "rail_end_boundary",
 ]

@@ -375,7 +375,11 @@ def _soil_elements(params: TrackParameters, mesh: TrackMesh, kc: _Coo, mc: _Coo,
 
 
 def assemble(params: TrackParameters) -> TrackSystem:
-    """Assemble M, C, K of the track-ground model on its free dofs (paper Eq. 8)."""
+    """Assemble M, C, K of the track-ground model on its free dofs (paper Eq. 8).
+
+    The dofs to fix and the boundary dashpots come from the boundary objects
+    (``params.mesh.rail_ends``, ``params.subsoil.boundaries``; module ``boundaries``).
+    """
     mesh = build_mesh(params)
     M_full, C_full, K_full = _assemble_full(params, mesh)
 
