@@ -46,7 +46,8 @@ _NO_DOFS = np.zeros(0, dtype=int)
 
 @dataclass(frozen=True)
 class Boundary(ABC):
-    """A boundary condition: the full dofs it fixes. ``name`` is its public (TOML/FMU) name."""
+    """A boundary condition: the full dofs it fixes. ``name`` is its public name (the string
+    the parameter fields accept)."""
 
     name: ClassVar[str]
 
