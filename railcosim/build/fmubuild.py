@@ -114,6 +114,8 @@ class FmuSpec:
         return package_directory(self.script_package) / self.script_name
 
 
+_DATA = Path(__file__).parents[1] / "data"  # railcosim/data
+
 PROJECT_FMUS: dict[str, FmuSpec] = {
     "vehicle": FmuSpec(
         "fmus.vehicle",
@@ -127,7 +129,7 @@ PROJECT_FMUS: dict[str, FmuSpec] = {
         ("fmus.track_ground", "fmus.common"),
         {
             "railcosim_track.json": json.dumps({"contact_count": 2}),
-            "irregularity_default.csv": Path(__file__).parents[1] / "data" / "irregularity_default.csv",
+            "irregularity_default.csv": _DATA / "irregularity_default.csv",
         },
     ),
 }
