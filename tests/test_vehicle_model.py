@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import integrate, linalg, optimize
 
-from fmus.vehicle.hertz import combined_modulus, hertz_constant, hertz_contact
+from fmus.vehicle.contact import combined_modulus, hertz_constant, hertz_contact
 from fmus.vehicle.model import (
     IntegratorSettings,
     RailMotion,

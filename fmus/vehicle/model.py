@@ -7,7 +7,8 @@ Degrees of freedom (z positive downward, SI units), collected in the position ve
 ``frame_pitch`` (rad) is positive when the leading end of the frame moves down. Wheel i sits at
 the longitudinal offset s_i from the frame centre (positive ahead). The compression of primary
 suspension i is e_i = frame_z + s_i * frame_pitch - wheel_z_i (positive when compressed), the
-Hertz compression of contact i is delta_i = wheel_z_i - rail_z_i. Eq. 1 of the paper then reads
+Hertz compression of contact i is delta_i = wheel_z_i - rail_z_i (rail_z_i: the rail surface
+under wheel i, irregularity included, as the track sends it). Eq. 1 of the paper then reads
 
     m_f  frame_z''     = m_f g + F_ext - sum_i S_i
     J_f  frame_pitch'' =              - sum_i s_i S_i
@@ -15,6 +16,7 @@ Hertz compression of contact i is delta_i = wheel_z_i - rail_z_i. Eq. 1 of the p
 
 with S_i = k_s e_i + c_s e_i' and the contact force F_i = C_H max(delta_i, 0)^(3/2) (Eq. 2): the
 contact is massless and only transmits compression, so a wheel that lifts off carries no force.
+Compression, force and tangent come from :mod:`fmus.vehicle.contact`.
 
 Integration inside a step (why this scheme): classical fourth-order Runge-Kutta with fixed,
 equal internal substeps. The substep is bounded at model assembly by
@@ -49,6 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .contact import ContactLaw, contact_compression
 from .parameters import VehicleParameters
 
 
@@ -111,6 +114,8 @@ class VehicleModel:
     """Gravity and carbody share F_ext as generalised forces (N, N m)."""
     wheel_index: np.ndarray = field(repr=False)
     """Index of wheel_z_i in q."""
+    contact_law: ContactLaw = field(repr=False)
+    """Wheel-rail law of Eq. 2 (``parameters.contact_law``)."""
     max_substep: float = 0.0
     """Largest internal RK4 substep (s)."""
 
@@ -180,12 +185,10 @@ def build_model(
         damping=_frozen(p.primary_damping * gram),
         constant_force=_frozen(constant_force),
         wheel_index=wheel_index,
+        contact_law=p.contact_law,
     )
-    if p.linearised_contact:
-        tangent = p.linearised_contact_stiffness
-    else:
-        load = settings.stiffness_load_factor * p.static_wheel_load
-        tangent = 1.5 * p.hertz_constant ** (2.0 / 3.0) * load ** (1.0 / 3.0)
+    tangent = model.contact_law.stiffness_at_load(
+        settings.stiffness_load_factor * p.static_wheel_load)
     spectral_radius = float(np.max(np.abs(np.linalg.eigvals(state_matrix(model, tangent)))))
     object.__setattr__(model, "max_substep", settings.substep_ratio / spectral_radius)
     return model
@@ -207,25 +210,11 @@ def state_matrix(model: VehicleModel, contact_stiffness: float) -> np.ndarray:
     return a
 
 
-def contact_force(parameters: VehicleParameters, compression: np.ndarray) -> np.ndarray:
-    """Wheel-rail force (N) for the Hertz compression ``compression`` (m), Eq. 2.
-
-    F = C_H max(delta, 0)^1.5, or its tangent at the static load if
-    ``parameters.linearised_contact``; both are clipped at zero (no tension).
-    """
-    if parameters.linearised_contact:
-        force = parameters.static_wheel_load + parameters.linearised_contact_stiffness * (
-            compression - parameters.static_compression
-        )
-        return np.maximum(force, 0.0)
-    return parameters.hertz_constant * np.maximum(compression, 0.0) ** 1.5
-
-
 def _accelerations(
     model: VehicleModel, positions: np.ndarray, velocities: np.ndarray, rail_z: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    compression = positions[model.wheel_index] - rail_z
-    force = contact_force(model.parameters, compression)
+    compression = contact_compression(positions[model.wheel_index], rail_z)
+    force = model.contact_law.force(compression)
     generalised = model.constant_force - model.stiffness @ positions - model.damping @ velocities
     generalised[model.wheel_index] -= force
     return generalised / model.mass, force, compression
@@ -377,17 +366,12 @@ def static_equilibrium(model: VehicleModel, rail_z: np.ndarray) -> VehicleState:
     frame and carbody weight), so for n <= 2 it converges in one or two iterations.
     """
     p = model.parameters
+    law = model.contact_law
     n = p.wheelset_count
     rail_z = _checked_vector(rail_z, n, "rail_z")
     wheel_load = np.full(n, p.static_wheel_load)
     suspension_force = wheel_load - p.unsprung_mass * p.gravity
-    if p.linearised_contact:
-        compression = p.static_compression + (wheel_load - p.static_wheel_load) / (
-            p.linearised_contact_stiffness
-        )
-    else:
-        compression = (wheel_load / p.hertz_constant) ** (2.0 / 3.0)
-    wheel_z = rail_z + compression
+    wheel_z = rail_z + law.compression_at_load(wheel_load)
     frame_at_wheels = wheel_z + suspension_force / p.primary_stiffness
     frame_columns = model.suspension_map[:, : model.dof_count - n]
     frame_dofs, *_ = np.linalg.lstsq(frame_columns, frame_at_wheels, rcond=None)
@@ -395,16 +379,11 @@ def static_equilibrium(model: VehicleModel, rail_z: np.ndarray) -> VehicleState:
 
     scale = float(np.max(np.abs(q))) + p.static_compression
     for _ in range(50):
-        compression = q[model.wheel_index] - rail_z
-        force = contact_force(p, compression)
+        compression = contact_compression(q[model.wheel_index], rail_z)
         residual = model.stiffness @ q - model.constant_force
-        residual[model.wheel_index] += force
-        if p.linearised_contact:
-            tangent = np.where(force > 0.0, p.linearised_contact_stiffness, 0.0)
-        else:
-            tangent = 1.5 * p.hertz_constant * np.sqrt(np.maximum(compression, 0.0))
+        residual[model.wheel_index] += law.force(compression)
         jacobian = np.array(model.stiffness)
-        jacobian[model.wheel_index, model.wheel_index] += tangent
+        jacobian[model.wheel_index, model.wheel_index] += law.tangent(compression)
         correction = np.linalg.solve(jacobian, residual)
         q = q - correction
         if float(np.max(np.abs(correction))) <= 1e-14 * scale:

@@ -21,7 +21,7 @@ Figures the paper omits, with sources:
   e.g. Wikipedia "SJ X2": bogie wheelbase 2,900 mm, locomotive wheel diameter 1,100 mm);
 * rail head crown radius 300 mm of UIC60 / 60E1 (EN 13674-1, profile drawing of 60E1);
 * the wheel tread is taken as straight transversely (conical tread, infinite radius);
-* C_H from Hertz theory with E and nu of Table 1 (see :mod:`fmus.vehicle.hertz`):
+* C_H from Hertz theory with E and nu of Table 1 (see :mod:`fmus.vehicle.contact`):
   9.88e10 N/m^1.5, linearised stiffness 1.43e9 N/m at 89.5 kN. The empirical fit of Jenkins
   et al. (1974), often quoted in the railway literature as G = 3.86 R**-0.115 * 1e-8 m/N^(2/3)
   with C_H = G**-1.5, gives 1.19e11 N/m^1.5 for R = 0.55 m, i.e. 20 % stiffer than the
@@ -37,7 +37,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-from .hertz import hertz_constant
+from .contact import ContactLaw, HertzLaw, LinearisedHertzLaw, hertz_constant
 
 # Table 1 of the paper (whole vehicle; see the module docstring for the split to one rail).
 TABLE1_AXLE_LOAD = 18250.0  # kg, P0 = 18.25 t
@@ -97,7 +97,7 @@ class VehicleParameters:
 
     hertz_constant: float = X2000_HERTZ_CONSTANT
     """Hertz constant C_H (N/m^1.5) of Eq. 2, F = C_H delta^1.5: Hertz theory for a 1.1 m
-    wheel on a UIC60 head (fmus.vehicle.hertz), about 9.88e10."""
+    wheel on a UIC60 head (fmus.vehicle.contact), about 9.88e10."""
 
     gravity: float = 9.81
     """Acceleration of gravity g (m/s^2)."""
@@ -163,12 +163,20 @@ class VehicleParameters:
     @property
     def static_compression(self) -> float:
         """Hertz compression at the static wheel load (m): (P / C_H)^(2/3)."""
-        return (self.static_wheel_load / self.hertz_constant) ** (2.0 / 3.0)
+        return HertzLaw(self.hertz_constant).compression_at_load(self.static_wheel_load)
 
     @property
     def linearised_contact_stiffness(self) -> float:
         """Tangent stiffness of Eq. 2 at the static wheel load (N/m): 1.5 C_H delta_0^0.5."""
-        return 1.5 * self.hertz_constant * math.sqrt(self.static_compression)
+        return LinearisedHertzLaw(self.hertz_constant, self.static_wheel_load).stiffness
+
+    @property
+    def contact_law(self) -> ContactLaw:
+        """The wheel-rail law of Eq. 2: Hertz, or its tangent at the static wheel load if
+        ``linearised_contact`` (:mod:`fmus.vehicle.contact`)."""
+        if self.linearised_contact:
+            return LinearisedHertzLaw(self.hertz_constant, self.static_wheel_load)
+        return HertzLaw(self.hertz_constant)
 
     def wheel_offsets(self) -> list[float]:
         """Longitudinal position of each wheel relative to the frame centre (m), positive ahead.

@@ -1,11 +1,10 @@
-"""Pieces both reference solvers share: the vehicle's linear matrices, the Hertz law with its
-tangent, and (re-exported from ``fmus.track_ground.rail``) vectorised rail interpolation on a
-modal model.
+"""Pieces both reference solvers share: the vehicle's linear matrices and (re-exported from
+``fmus.track_ground.rail``) vectorised rail interpolation on a modal model.
 
 Nothing here is a second copy of a model: the vehicle matrices come from
-``fmus.vehicle.model.build_model`` and the contact force from ``fmus.vehicle.model.
-contact_force``; the rail interpolation is the track stepping's own (``fmus.track_ground.rail``,
-tested equal to ``ModalModel.rail_row`` / ``residual_between``).
+``fmus.vehicle.model.build_model``; the contact compression, law and force solve are the
+vehicle's own (``fmus.vehicle.contact``); the rail interpolation is the track stepping's own
+(``fmus.track_ground.rail``, tested equal to ``ModalModel.rail_row`` / ``residual_between``).
 """
 
 from __future__ import annotations
@@ -15,10 +14,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from fmus.track_ground.rail import ModalRail, RailLocation, locate_on_rail
-from fmus.vehicle.model import build_model, contact_force
+from fmus.vehicle.model import build_model
 from fmus.vehicle.parameters import VehicleParameters
 
-__all__ = ["VehicleMatrices", "ContactLaw", "RailLocation", "locate_on_rail", "ModalRail"]
+__all__ = ["VehicleMatrices", "RailLocation", "locate_on_rail", "ModalRail"]
 
 
 @dataclass(frozen=True)
@@ -67,45 +66,3 @@ class VehicleMatrices:
         e = np.zeros((2 * d, self.wheel_index.size))
         e[d + self.wheel_index, np.arange(self.wheel_index.size)] = -inverse[self.wheel_index]
         return jac, b, e
-
-
-class ContactLaw:
-    """Hertz law of Eq. 2, F = C_H max(delta, 0)^1.5 (or the vehicle's linearised law), and
-    its tangent dF/d(delta); the force itself comes from ``fmus.vehicle.model``."""
-
-    def __init__(self, parameters: VehicleParameters) -> None:
-        self.parameters = parameters
-
-    def force(self, compression: np.ndarray) -> np.ndarray:
-        return contact_force(self.parameters, np.asarray(compression, dtype=float))
-
-    def tangent(self, compression: np.ndarray) -> np.ndarray:
-        p = self.parameters
-        compression = np.asarray(compression, dtype=float)
-        if p.linearised_contact:
-            return np.where(self.force(compression) > 0.0, p.linearised_contact_stiffness, 0.0)
-        return 1.5 * p.hertz_constant * np.sqrt(np.maximum(compression, 0.0))
-
-    def newton(self, free: np.ndarray, coupling: np.ndarray, guess: np.ndarray,
-               tolerance: float, max_iterations: int) -> tuple[np.ndarray, int, float]:
-        """Solve F = force(free + coupling @ F) for F >= 0 by Newton's method.
-
-        ``free`` (N,) is the compression with no contact force, ``coupling`` (N, N) the
-        compression per newton of contact force (negative definite: the wheel and the rail
-        give way). Returns (F, iterations, last correction / tolerance); raises
-        ``RuntimeError`` without convergence.
-        """
-        force = np.maximum(np.array(guess, dtype=float), 0.0)
-        identity = np.eye(free.size)
-        scaled = np.inf
-        for iteration in range(1, max_iterations + 1):
-            compression = free + coupling @ force
-            residual = force - self.force(compression)
-            jacobian = identity - self.tangent(compression)[:, None] * coupling
-            correction = np.linalg.solve(jacobian, residual)
-            force = np.maximum(force - correction, 0.0)
-            scaled = float(np.max(np.abs(correction))) / tolerance
-            if scaled <= 1.0:
-                return force, iteration, scaled
-        raise RuntimeError(f"contact Newton iteration did not converge in {max_iterations} "
-                           f"iterations (last correction {scaled * tolerance:.3g} N)")

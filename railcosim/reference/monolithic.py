@@ -47,9 +47,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from fmus.track_ground.modal import ModalModel
+from fmus.vehicle.contact import contact_compression, solve_contact_forces
 
 from .case import ReferenceCase, output_times
-from .coupling import ContactLaw, ModalRail, VehicleMatrices
+from .coupling import ModalRail, VehicleMatrices
 from .outputs import OutputTable, Snapshot, write_results
 
 __all__ = ["MonolithicSettings", "MonolithicSolver", "RADAU_A", "RADAU_C", "load_model",
@@ -130,7 +131,7 @@ class MonolithicSolver:
         self.settings = settings or MonolithicSettings()
         self.rail = ModalRail(model)
         self.vehicle = VehicleMatrices.of(case.vehicle)
-        self.law = ContactLaw(case.vehicle)
+        self.law = case.vehicle.contact_law
         self.jac, self.b, self.e = self.vehicle.first_order()
         d2 = self.jac.shape[0]
         stages = RADAU_C.size
@@ -179,7 +180,7 @@ class MonolithicSolver:
         rail_z = deflection.real + self.rail.residual(loc, loc) @ force + case.surface.z(x)
         vehicle = static_equilibrium(build_model(case.vehicle), rail_z)
         wheel = vehicle.positions[self.vehicle.wheel_index]
-        force = self.law.force(wheel - rail_z)
+        force = self.law.force(contact_compression(wheel, rail_z))
         return _State(t0, q, np.concatenate([vehicle.positions, vehicle.velocities]), force)
 
     # ------------------------------------------------------------------ one Radau step
@@ -226,10 +227,10 @@ class MonolithicSolver:
         rhs[:, 1:] = h * self._kron_ae
         solution = np.linalg.solve(system, rhs)
         wheels = solution[self._wheel_rows]
-        free = wheels[:, 0] - free_rail.ravel() - irregularity.ravel()
-        coupling = wheels[:, 1:] - track_flex
-        forces, iterations, scaled = self.law.newton(
-            free, coupling, guess.ravel(), self.settings.newton_tolerance,
+        free = contact_compression(wheels[:, 0], free_rail.ravel(), irregularity.ravel())
+        compliance = wheels[:, 1:] - track_flex
+        forces, iterations, scaled = solve_contact_forces(
+            self.law, free, compliance, guess.ravel(), self.settings.newton_tolerance,
             self.settings.max_newton_iterations)
         stage_forces = forces.reshape(s, n)
 
@@ -263,7 +264,7 @@ class MonolithicSolver:
         deflection = modal_deflection + flex @ force
         wheel_z = positions[self.vehicle.wheel_index]
         wheel_vz = velocities[self.vehicle.wheel_index]
-        compression = wheel_z - deflection - irregularity
+        compression = contact_compression(wheel_z, deflection, irregularity)
         stiffness = self.law.tangent(compression)
         # rail velocity without the G dF/dt part, then dF/dt from the Hertz law:
         # (I + K G) dF/dt = K (wheel_vz - rate)

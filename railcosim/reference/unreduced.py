@@ -35,9 +35,10 @@ import scipy.sparse.linalg as sla
 
 from fmus.track_ground.assembly import TrackSystem, assemble
 from fmus.track_ground.rail import rail_shear_ratios
+from fmus.vehicle.contact import contact_compression, solve_contact_forces
 
 from .case import ReferenceCase, output_times
-from .coupling import ContactLaw, VehicleMatrices, locate_on_rail
+from .coupling import VehicleMatrices, locate_on_rail
 from .outputs import OutputTable, Snapshot, write_results
 
 __all__ = ["UnreducedSettings", "UnreducedSolver", "RailLoads", "solve_unreduced"]
@@ -135,7 +136,7 @@ class UnreducedSolver:
         self.settings = settings or UnreducedSettings()
         self.loads = RailLoads(system)
         self.vehicle = VehicleMatrices.of(case.vehicle)
-        self.law = ContactLaw(case.vehicle)
+        self.law = case.vehicle.contact_law
         self.n = case.wheel_count
         self.M, self.C, self.K = (A.tocsc() for A in (system.M, system.C, system.K))
         probes = case.probes
@@ -182,7 +183,7 @@ class UnreducedSolver:
         zeros = np.zeros_like(u)
         return _State(case.start_time, u, zeros, zeros.copy(), vehicle.positions,
                       vehicle.velocities, np.zeros_like(vehicle.positions),
-                      self.law.force(wheel - rail_z))
+                      self.law.force(contact_compression(wheel, rail_z)))
 
     def step(self, state: _State, h: float, end_time: float) -> tuple[_State, int, float]:
         """One Newmark step to ``end_time`` (= state.time + h)."""
@@ -207,10 +208,10 @@ class UnreducedSolver:
         q_free = self._vehicle_inverse @ vehicle_rhs
         q_per_force = -self._vehicle_inverse[:, vm.wheel_index]  # (d, n)
         wheel = vm.wheel_index
-        free = q_free[wheel] - rail_free - case.surface.z(x)
-        coupling = q_per_force[wheel] - flex
-        force, iterations, scaled = self.law.newton(
-            free, coupling, state.force, self.settings.newton_tolerance,
+        free = contact_compression(q_free[wheel], rail_free, case.surface.z(x))
+        compliance = q_per_force[wheel] - flex
+        force, iterations, scaled = solve_contact_forces(
+            self.law, free, compliance, state.force, self.settings.newton_tolerance,
             self.settings.max_newton_iterations)
 
         u = u_free + spread @ force
@@ -232,7 +233,7 @@ class UnreducedSolver:
         rail_vz = _apply(entries, state.v) + speed * _apply(self.loads.entries(x, 1), state.u) \
             + speed * case.surface.slope(x)
         wheel = self.vehicle.wheel_index
-        compression = state.q[wheel] - deflection - irregularity
+        compression = contact_compression(state.q[wheel], deflection, irregularity)
         values = self.probe_rows @ np.column_stack([state.u, state.v, state.a])
         probes = {name: tuple(float(value) for value in values[j]) for j, name in enumerate(
             ("rail_at_sleeper", "rail", "sleeper", "ballast_bottom", "soil_surface"))}
