@@ -1,6 +1,7 @@
-"""Element matrices: Rayleigh-Timoshenko beam, 2-node rod, 4-node bilinear plane-strain quad.
+"""Element matrices: Rayleigh-Timoshenko beam, 2-node rod, 4-node bilinear plane-strain quad;
+locating points on a line of nodes and the linear interpolation along it.
 
-Each function returns dense element matrices in the element's local dof order. Sign
+Each matrix function returns dense element matrices in the element's local dof order. Sign
 convention of the whole model: z (and the beam deflection w) positive downward, x along the
 track, beam rotation theta = dw/dx in the Euler-Bernoulli limit (shear strain gamma = w' - theta).
 """
@@ -15,6 +16,8 @@ __all__ = [
     "rod",
     "plane_strain_elasticity",
     "quad4",
+    "locate_on_line",
+    "linear_interpolation",
 ]
 
 # 4-point Gauss-Legendre on [0, 1]: exact for polynomials of degree 7 (products of the cubic
@@ -174,3 +177,51 @@ def quad4(node_xz: np.ndarray, D: np.ndarray, density: float, thickness: float
             N[1, 1::2] = n
             M += wdet * density * N.T @ N
     return K, M
+
+
+def locate_on_line(node_x: np.ndarray, x: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+    """Element and local coordinate of positions ``x`` (m) on the line of nodes ``node_x``.
+
+    Element e spans node_x[e] to node_x[e + 1] (node_x increasing, at least two nodes) and
+    xi = (x - node_x[e]) / (node_x[e + 1] - node_x[e]). A position on an inner node belongs to
+    the element to its right (xi = 0), the last node to the last element (xi = 1): the element
+    index is clipped to the mesh. Positions outside the nodes are not checked here (the
+    callers check them with their own names); they get the end element and xi outside [0, 1].
+
+    Returns:
+        (element, xi), both of the shape of ``x``.
+    """
+    element = np.clip(np.searchsorted(node_x, x, side="right") - 1, 0, node_x.size - 2)
+    xi = (x - node_x[element]) / (node_x[element + 1] - node_x[element])
+    return element, xi
+
+
+def linear_interpolation(node_x: np.ndarray, x: np.ndarray | float
+                         ) -> tuple[np.ndarray, np.ndarray]:
+    """Nodes and weights of the linear interpolation at ``x`` (m) between the two nodes of
+    ``node_x`` (m, increasing) around it: f(x) = weights @ f[nodes].
+
+    Along the top edge of the bilinear quads (``quad4``) the FE displacement is linear between
+    the nodes, so for the soil surface this is the FE field itself. The weights (1 - xi, xi)
+    sum to one and reproduce any linear field exactly.
+
+    Returns:
+        (nodes, weights), each of shape ``x.shape + (2,)``: integer node indices and weights.
+
+    Raises:
+        ValueError: fewer than two nodes, or ``x`` not finite or outside [node_x[0],
+            node_x[-1]].
+    """
+    node_x = np.asarray(node_x, dtype=float)
+    if node_x.ndim != 1 or node_x.size < 2:
+        raise ValueError(f"node_x has shape {node_x.shape}: linear interpolation needs at "
+                         f"least two nodes")
+    x = np.asarray(x, dtype=float)
+    outside = ~((x >= node_x[0]) & (x <= node_x[-1]))
+    if np.any(outside):
+        raise ValueError(f"x = {float(x[outside].flat[0])!r} m: must lie on the nodes "
+                         f"[{node_x[0]:g}, {node_x[-1]:g}] m")
+    element, xi = locate_on_line(node_x, x)
+    nodes = np.asarray(element)[..., None] + np.arange(2)
+    weights = np.stack([1.0 - xi, xi], axis=-1)
+    return nodes, weights

@@ -47,6 +47,7 @@ import numpy as np
 
 from .cache import cache_dir, cache_key, load_or_reduce
 from .dynamics import MovingLoadTrack, TrackOutputs, TrackState
+from .elements import linear_interpolation
 from .irregularity import SmoothProfile, read_profile_csv
 from .modal import ModalModel, ModalParameters
 from .parameters import (
@@ -329,11 +330,8 @@ class _Probes:
         if soil_x is not None and soil_x.size >= 2:
             # The surface displacement is linear between the nodes of the bilinear quads: linear
             # interpolation between the two nodes around x is the FE field itself.
-            x = values["probe_soil_x"]
-            j = int(np.clip(np.searchsorted(soil_x, x, side="right") - 1, 0, soil_x.size - 2))
-            s = (x - soil_x[j]) / (soil_x[j + 1] - soil_x[j])
-            self.soil_nodes = np.array([j, j + 1])
-            self.soil_weights = np.array([1.0 - s, s])
+            self.soil_nodes, self.soil_weights = linear_interpolation(soil_x,
+                                                                      values["probe_soil_x"])
 
     def request(self) -> dict[str, np.ndarray]:
         """The ``probes`` argument of MovingLoadTrack."""

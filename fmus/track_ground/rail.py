@@ -16,7 +16,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .elements import timoshenko_shape_functions, timoshenko_shape_second_derivative
+from .elements import (
+    locate_on_line,
+    timoshenko_shape_functions,
+    timoshenko_shape_second_derivative,
+)
 
 if TYPE_CHECKING:  # modal.py imports this module
     from .modal import ModalModel
@@ -58,9 +62,8 @@ def locate_on_rail(rail_x: np.ndarray, rail_phi: np.ndarray, x: np.ndarray,
         bad = x[~((x >= rail_x[0]) & (x <= rail_x[-1]))]
         raise ValueError(f"rail position x = {float(bad[0])!r} m is outside the modelled track "
                          f"[{rail_x[0]:g}, {rail_x[-1]:g}] m")
-    element = np.clip(np.searchsorted(rail_x, x, side="right") - 1, 0, rail_x.size - 2)
+    element, xi = locate_on_line(rail_x, x)
     length = rail_x[element + 1] - rail_x[element]
-    xi = (x - rail_x[element]) / length
     phi = rail_phi[element]
     n, dn, _ = timoshenko_shape_functions(xi, length, phi)
     d2n = timoshenko_shape_second_derivative(xi, length, phi) if derivatives else \

@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from fmus.track_ground.elements import linear_interpolation
 from fmus.track_ground.modal import ModalModel
 from fmus.vehicle.contact import contact_compression, solve_contact_forces
 
@@ -156,11 +157,7 @@ class MonolithicSolver:
         self.soil_nodes: np.ndarray | None = None
         if soil_x is not None and soil_x.size >= 2:
             # as the track FMU: linear interpolation between the two surface nodes around x
-            j = int(np.clip(np.searchsorted(soil_x, probes.soil_x, side="right") - 1, 0,
-                            soil_x.size - 2))
-            s = (probes.soil_x - soil_x[j]) / (soil_x[j + 1] - soil_x[j])
-            self.soil_nodes = np.array([j, j + 1])
-            self.soil_weights = np.array([1.0 - s, s])
+            self.soil_nodes, self.soil_weights = linear_interpolation(soil_x, probes.soil_x)
 
     # ------------------------------------------------------------------ initial state
     def initial_state(self) -> _State:

@@ -34,6 +34,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as sla
 
 from fmus.track_ground.assembly import TrackSystem, assemble
+from fmus.track_ground.elements import linear_interpolation
 from fmus.track_ground.rail import rail_shear_ratios
 from fmus.vehicle.contact import contact_compression, solve_contact_forces
 
@@ -146,10 +147,10 @@ class UnreducedSolver:
         rows = [rail[0], rail[1], system.sleepers()[k], system.ballast_bottom()[k]]
         soil_x, soil_op = system.soil_surface()
         if soil_x.size >= 2:
-            j = int(np.clip(np.searchsorted(soil_x, probes.soil_x, side="right") - 1, 0,
-                            soil_x.size - 2))
-            s = (probes.soil_x - soil_x[j]) / (soil_x[j + 1] - soil_x[j])
-            rows.append((1.0 - s) * soil_op[j] + s * soil_op[j + 1])
+            # as the track FMU: linear interpolation between the two surface nodes around x
+            nodes, weights = linear_interpolation(soil_x, probes.soil_x)
+            rows.append(float(weights[0]) * soil_op[nodes[0]] +
+                        float(weights[1]) * soil_op[nodes[1]])
         else:
             rows.append(sp.csr_matrix((1, system.n_dofs)))
         # probe groups in this order: rail_at_sleeper, rail, sleeper, ballast_bottom, soil
