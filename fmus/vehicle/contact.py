@@ -107,8 +107,7 @@ def _check_positive(name: str, value: float, unit: str) -> None:
 
 @dataclass(frozen=True)
 class HertzLaw:
-    """Hertz law of Eq. 2: F = C_H max(delta, 0)**1.5, tangent dF/d(delta) = 1.5 C_H delta**0.5.
-    """
+    """Hertz law of Eq. 2: F = C_H max(delta, 0)**1.5, dF/d(delta) = 1.5 C_H delta**0.5."""
 
     hertz_constant: float
     """C_H (N/m**1.5), e.g. from :func:`hertz_constant`."""
