@@ -9,7 +9,7 @@ see :mod:`fmus.common.errors` for the hierarchy and the reason it lives there.
 
 from __future__ import annotations
 
-from fmus.common.errors import ParameterError, RailcosimError
+from fmus.common.errors import ParameterError, RailcosimError, SolverError
 from fmus.track_ground.profile import ProfileFileError
 from fmus.vehicle.model import VehicleStepError
 from orchestrator.errors import (
@@ -33,6 +33,7 @@ __all__ = [
     "ProfileFileError",
     "RailcosimError",
     "SettingsError",
+    "SolverError",
     "StepSizeTooSmallError",
     "SummaryError",
     "VehicleStepError",

@@ -3,6 +3,6 @@
 Pure Python, no FMI and no numpy: :mod:`.errors` holds the root of the project's exceptions.
 """
 
-from .errors import ParameterError, RailcosimError
+from .errors import ParameterError, RailcosimError, SolverError
 
-__all__ = ["ParameterError", "RailcosimError"]
+__all__ = ["ParameterError", "RailcosimError", "SolverError"]

@@ -13,6 +13,7 @@ The hierarchy (``railcosim.errors`` lists it with the classes themselves):
 
 - ``RailcosimError``
   - ``ParameterError`` (ValueError): an invalid model parameter (track, vehicle, profile);
+  - ``SolverError`` (RuntimeError): a solver of the model did not converge;
   - ``VehicleStepError`` (ValueError): a vehicle step or initialisation cannot be done;
   - ``ProfileFileError`` (ValueError): an unreadable irregularity profile file;
   - ``CouplingError`` (ValueError): problems of a coupled system, before anything runs;
@@ -27,7 +28,7 @@ The hierarchy (``railcosim.errors`` lists it with the classes themselves):
 
 from __future__ import annotations
 
-__all__ = ["ParameterError", "RailcosimError"]
+__all__ = ["ParameterError", "RailcosimError", "SolverError"]
 
 
 class RailcosimError(Exception):
@@ -36,3 +37,8 @@ class RailcosimError(Exception):
 
 class ParameterError(RailcosimError, ValueError):
     """An invalid model parameter; the message names the field, the value and what is allowed."""
+
+
+class SolverError(RailcosimError, RuntimeError):
+    """A solver of the model did not converge (e.g. the contact Newton iteration); the message
+    says which, with its last correction or residual."""

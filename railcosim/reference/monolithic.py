@@ -47,10 +47,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from fmus.common.errors import ParameterError
+from fmus.track_ground.elements import linear_interpolation
 from fmus.track_ground.modal import ModalModel
+from fmus.vehicle.contact import contact_compression, solve_contact_forces
 
 from .case import ReferenceCase, output_times
-from .coupling import ContactLaw, ModalRail, VehicleMatrices
+from .coupling import ModalRail, VehicleMatrices
 from .outputs import OutputTable, Snapshot, write_results
 
 __all__ = ["MonolithicSettings", "MonolithicSolver", "RADAU_A", "RADAU_C", "load_model",
@@ -131,7 +133,7 @@ class MonolithicSolver:
         self.settings = settings or MonolithicSettings()
         self.rail = ModalRail(model)
         self.vehicle = VehicleMatrices.of(case.vehicle)
-        self.law = ContactLaw(case.vehicle)
+        self.law = case.vehicle.contact_law
         self.jac, self.b, self.e = self.vehicle.first_order()
         d2 = self.jac.shape[0]
         stages = RADAU_C.size
@@ -156,11 +158,7 @@ class MonolithicSolver:
         self.soil_nodes: np.ndarray | None = None
         if soil_x is not None and soil_x.size >= 2:
             # as the track FMU: linear interpolation between the two surface nodes around x
-            j = int(np.clip(np.searchsorted(soil_x, probes.soil_x, side="right") - 1, 0,
-                            soil_x.size - 2))
-            s = (probes.soil_x - soil_x[j]) / (soil_x[j + 1] - soil_x[j])
-            self.soil_nodes = np.array([j, j + 1])
-            self.soil_weights = np.array([1.0 - s, s])
+            self.soil_nodes, self.soil_weights = linear_interpolation(soil_x, probes.soil_x)
 
     # ------------------------------------------------------------------ initial state
     def initial_state(self) -> _State:
@@ -180,7 +178,7 @@ class MonolithicSolver:
         rail_z = deflection.real + self.rail.residual(loc, loc) @ force + case.surface.z(x)
         vehicle = static_equilibrium(build_model(case.vehicle), rail_z)
         wheel = vehicle.positions[self.vehicle.wheel_index]
-        force = self.law.force(wheel - rail_z)
+        force = self.law.force(contact_compression(wheel, rail_z))
         return _State(t0, q, np.concatenate([vehicle.positions, vehicle.velocities]), force)
 
     # ------------------------------------------------------------------ one Radau step
@@ -227,10 +225,10 @@ class MonolithicSolver:
         rhs[:, 1:] = h * self._kron_ae
         solution = np.linalg.solve(system, rhs)
         wheels = solution[self._wheel_rows]
-        free = wheels[:, 0] - free_rail.ravel() - irregularity.ravel()
-        coupling = wheels[:, 1:] - track_flex
-        forces, iterations, scaled = self.law.newton(
-            free, coupling, guess.ravel(), self.settings.newton_tolerance,
+        free = contact_compression(wheels[:, 0], free_rail.ravel(), irregularity.ravel())
+        compliance = wheels[:, 1:] - track_flex
+        forces, iterations, scaled = solve_contact_forces(
+            self.law, free, compliance, guess.ravel(), self.settings.newton_tolerance,
             self.settings.max_newton_iterations)
         stage_forces = forces.reshape(s, n)
 
@@ -264,7 +262,7 @@ class MonolithicSolver:
         deflection = modal_deflection + flex @ force
         wheel_z = positions[self.vehicle.wheel_index]
         wheel_vz = velocities[self.vehicle.wheel_index]
-        compression = wheel_z - deflection - irregularity
+        compression = contact_compression(wheel_z, deflection, irregularity)
         stiffness = self.law.tangent(compression)
         # rail velocity without the G dF/dt part, then dF/dt from the Hertz law:
         # (I + K G) dF/dt = K (wheel_vz - rate)
