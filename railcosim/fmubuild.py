@@ -18,6 +18,15 @@ combine (``fmus.vehicle`` from one, ``fmus.track_ground`` from the other). The f
 module imported in a process is the one used. Script module names must be unique per FMU
 (``railcosim_<name>_fmu``) because ``sys.modules`` is shared.
 
+The shared FMI adapter (:data:`ADAPTER_PACKAGE`, ``fmus.fmi_adapter``) is packed into every FMU
+whose script or packages import it, and because it is shared by FMUs that may be built at
+different times, first-copy-wins would let one FMU run another's glue. It is therefore packed
+under a versioned name, ``fmus/fmi_adapter_<fingerprint>`` (:func:`adapter_fingerprint`: a hash
+of the package's source files), and every ``fmus.fmi_adapter`` in the packed script and packages
+is rewritten to that name. Two FMUs with the same adapter share one copy; two FMUs built from
+different adapter sources import two different modules. The source tree keeps the plain name,
+so the cores and scripts run unchanged outside an FMU.
+
 Units: pythonfmu writes no units. A script's slave may expose ``variable_units`` (a mapping from
 variable name to unit string, e.g. ``"m/s2"``); this module writes each into the variable's
 ``<Real unit=...>`` and declares every unit used in ``<UnitDefinitions>`` (with SI base-unit
@@ -46,8 +55,10 @@ Rules for a project FMU script (found in pythonfmu 0.7's C layer, see
 
 from __future__ import annotations
 
+import hashlib
 import importlib.util
 import json
+import re
 import shutil
 import sys
 import tempfile
@@ -58,6 +69,11 @@ from pathlib import Path
 from xml.etree import ElementTree
 
 MODEL_DESCRIPTION = "modelDescription.xml"
+
+ADAPTER_PACKAGE = "fmus.fmi_adapter"
+"""Dotted name of the shared FMI adapter in the source tree (packed under a versioned name)."""
+
+_ADAPTER_REFERENCE = re.compile(r"\b" + re.escape(ADAPTER_PACKAGE) + r"\b")
 
 # SI base-unit exponents of the units the project uses (FMI 2.0 BaseUnit attributes).
 # Units whose exponents are not integers (e.g. the Hertz constant N/m^1.5) are declared
@@ -157,6 +173,7 @@ def build_fmu(
     packages: Iterable[str] = (),
     resource_files: Mapping[str, str | Path] | None = None,
     can_get_and_set_fmu_state: bool = True,
+    adapter: Path | str | None = None,
 ) -> Path:
     """Build a co-simulation FMU from a pythonfmu ``script`` into ``out_dir``; return its path.
 
@@ -168,6 +185,8 @@ def build_fmu(
             the Path of a file to copy.
         can_get_and_set_fmu_state: value of the CoSimulation capability flag; the script must
             then really support state save/restore.
+        adapter: folder of the FMI adapter package to pack if the script or a package imports
+            ``fmus.fmi_adapter`` (default: the installed one); tests pass another version.
 
     Raises:
         FmuBuildError: the script or a package is missing, or the built FMU fails
@@ -200,12 +219,17 @@ def build_fmu(
             else:
                 target.write_text(content)
             project_files.append(target)
+        versioned = _stage_adapter(staged_script, resources, adapter)
+        if versioned is not None and resources / "fmus" not in project_files:
+            project_files.append(resources / "fmus")
 
-        units = _variable_units(staged_script, resources)
         built_dir = temp_dir / "built"
         saved_path = list(sys.path)
         sys.modules.pop(module_name, None)
+        # The versioned adapter exists only in the staged resources: import it from there.
+        sys.path.insert(0, str(resources))
         try:
+            units = _variable_units(staged_script, resources)
             built = Path(
                 FmuBuilder.build_FMU(
                     staged_script,
@@ -214,6 +238,8 @@ def build_fmu(
                     canGetAndSetFMUstate=can_get_and_set_fmu_state,
                 )
             )
+        except FmuBuildError:
+            raise
         except Exception as error:  # pythonfmu raises plain exceptions of many types
             raise FmuBuildError(f"pythonfmu could not build {script.name}: {error}") from error
         finally:
@@ -221,6 +247,10 @@ def build_fmu(
             # the FMU must later import its own packed copy, not this staged one.
             sys.path[:] = saved_path
             sys.modules.pop(module_name, None)
+            if versioned is not None:
+                for name in [m for m in sys.modules
+                             if m == versioned or m.startswith(versioned + ".")]:
+                    del sys.modules[name]
 
         _rewrite_model_description(built, units)
         problems = validate(built)
@@ -238,6 +268,41 @@ def validate(fmu: Path | str) -> list[str]:
     from fmpy.validation import validate_fmu
 
     return list(validate_fmu(str(fmu)))
+
+
+def adapter_fingerprint(source: Path | str) -> str:
+    """12 hex digits of SHA-256 over the adapter package's ``.py`` files (names and bytes)."""
+    source = Path(source)
+    digest = hashlib.sha256()
+    for path in sorted(source.rglob("*.py")):
+        if "__pycache__" in path.parts:
+            continue
+        digest.update(path.relative_to(source).as_posix().encode() + b"\0")
+        digest.update(path.read_bytes() + b"\0")
+    return digest.hexdigest()[:12]
+
+
+def _stage_adapter(script: Path, resources: Path, adapter: Path | str | None) -> str | None:
+    """Pack the adapter under its versioned name if anything staged imports it.
+
+    Returns the versioned dotted name, or None when nothing uses the adapter. Rewrites the
+    staged script and every staged ``.py`` file to import the versioned name.
+    """
+    files = [script, *resources.rglob("*.py")]
+    if not any(_ADAPTER_REFERENCE.search(path.read_text()) for path in files):
+        return None
+    source = Path(adapter) if adapter is not None else package_directory(ADAPTER_PACKAGE)
+    if not (source / "__init__.py").is_file():
+        raise FmuBuildError(f"adapter folder {source} has no __init__.py")
+    versioned = f"{ADAPTER_PACKAGE}_{adapter_fingerprint(source)}"
+    shutil.copytree(source, resources.joinpath(*versioned.split(".")),
+                    ignore=shutil.ignore_patterns("__pycache__", "*.pyc", "*.pyo"))
+    for path in files:
+        text = path.read_text()
+        rewritten = _ADAPTER_REFERENCE.sub(versioned, text)
+        if rewritten != text:
+            path.write_text(rewritten)
+    return versioned
 
 
 def _stage_packages(packages: Iterable[str], resources: Path, exclude: Path) -> list[Path]:

@@ -45,6 +45,8 @@ from typing import Any
 
 import numpy as np
 
+from fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
+
 from .cache import cache_dir, cache_key, load_or_reduce
 from .dynamics import MovingLoadTrack, TrackOutputs, TrackState
 from .irregularity import SmoothProfile, read_profile_csv
@@ -71,26 +73,7 @@ __all__ = [
 DEFAULT_CONTACT_COUNT = 2
 """Contacts (wheels on the modelled rail) of the default FMU: the paper's bogie."""
 
-# Relative tolerance on the communication point handed to fmi2DoStep (masters that sum step
-# sizes and masters that multiply a step counter differ by a few ulps).
-_TIME_TOLERANCE = 1e-9
-
 _PROBE_GROUPS = ("rail_at_sleeper", "sleeper", "ballast_bottom", "rail", "soil_surface")
-
-
-@dataclass(frozen=True)
-class VariableSpec:
-    """One FMI variable of the track FMU."""
-
-    name: str
-    causality: str
-    """FMI causality: parameter, calculatedParameter, input, output or local."""
-    variability: str
-    """FMI variability: constant, fixed or continuous."""
-    unit: str | None
-    description: str
-    type: str = "Real"
-    """FMI type: Real, Integer or String."""
 
 
 @dataclass(frozen=True)
@@ -579,7 +562,7 @@ class TrackFmuCore:
         run = self._run
         if not run.initialised:
             return self._init_failure or "doStep called before the end of initialisation"
-        tolerance = _TIME_TOLERANCE * max(1.0, abs(run.time))
+        tolerance = TIME_TOLERANCE * max(1.0, abs(run.time))
         if not (math.isfinite(current_time) and abs(current_time - run.time) <= tolerance):
             return (f"doStep at communication point {current_time!r} s but the FMU is at "
                     f"{run.time!r} s (restore a state or step from the FMU's time)")

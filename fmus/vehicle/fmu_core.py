@@ -40,6 +40,8 @@ from typing import Any
 
 import numpy as np
 
+from fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
+
 from .model import (
     RailMotion,
     VehicleModel,
@@ -55,25 +57,6 @@ from .parameters import VehicleParameters, x2000_parameters
 
 DEFAULT_SPEED = 200.0 / 3.6
 """Train speed of the paper's simulations, 200 km/h (m/s)."""
-
-# Relative tolerance on the communication point handed to fmi2DoStep (masters that sum step
-# sizes and masters that multiply a step counter differ by a few ulps).
-_TIME_TOLERANCE = 1e-9
-
-
-@dataclass(frozen=True)
-class VariableSpec:
-    """One FMI variable of the vehicle FMU."""
-
-    name: str
-    causality: str
-    """FMI causality: parameter, calculatedParameter, input, output or local."""
-    variability: str
-    """FMI variability: constant, fixed or continuous."""
-    unit: str | None
-    description: str
-    type: str = "Real"
-
 
 # Model parameters exposed by the FMU: field name -> (unit, description).
 _MODEL_PARAMETERS: dict[str, tuple[str, str]] = {
@@ -251,7 +234,7 @@ class VehicleFmuCore:
         run = self._run
         if not run.initialised:
             return self._init_failure or "doStep called before the end of initialisation"
-        tolerance = _TIME_TOLERANCE * max(1.0, abs(run.time))
+        tolerance = TIME_TOLERANCE * max(1.0, abs(run.time))
         if not (math.isfinite(current_time) and abs(current_time - run.time) <= tolerance):
             return (
                 f"doStep at communication point {current_time!r} s but the FMU is at "

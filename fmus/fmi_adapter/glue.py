@@ -1,0 +1,395 @@
+"""FMI 2.0 glue of the project's pythonfmu scripts (both FMUs run this code).
+
+A project FMU script is a pythonfmu slave class that builds an FMI-free *core* and hands it to
+:func:`attach`; :func:`fmi_callbacks` installs every FMI callback of this module on the class::
+
+    @adapter.fmi_callbacks
+    class RailcosimTrack(Fmi2Slave):   # literal: pythonfmu's C layer finds the class by this line
+        do_step = adapter.do_step      # abstract in Fmi2Slave, so named in the class body
+
+        def __init__(self, **kwargs):
+            super().__init__(**kwargs)
+            adapter.attach(self, TrackFmuCore(...))
+
+The core provides ``variables()`` (``(VariableSpec, getter, setter or None)`` triples),
+``setup_experiment(t0)``, ``exit_initialisation() -> reason | None``,
+``do_step(t, h) -> reason | None``, ``snapshot()`` and ``restore(snapshot)``.
+
+FMI 2.0 state machine (standard, section 4.2.4), tracked here once for both FMUs:
+instantiated -> (fmi2SetupExperiment) -> fmi2EnterInitializationMode -> initialization mode ->
+fmi2ExitInitializationMode -> stepping -> fmi2Terminate -> terminated. A call outside it is
+refused with a logged reason (category logStatusError) and changes nothing: a second
+fmi2SetupExperiment or fmi2EnterInitializationMode after initialisation, fmi2DoStep before
+initialisation or after fmi2Terminate, a set of a variable its causality and variability do not
+allow in the current state (fixed parameters only before fmi2ExitInitializationMode, inputs and
+tunable parameters also while stepping, nothing after fmi2Terminate; outputs, calculated
+parameters and constants never). fmi2Get* is answered in every state (it changes nothing).
+
+A set or get with an unknown value reference or through the setter/getter of another type
+(fmi2SetReal on an Integer variable, as masters that set every start value with fmi2SetReal
+do) is refused the same way, element by element; the valid elements of the call are applied.
+Non-finite Real parameter values are refused; non-finite inputs are accepted and the next
+fmi2DoStep returns fmi2Discard naming them (the state stays where it was), so a master sees
+them. After any refusal the instance stays usable.
+
+What status the host sees (measured with pythonfmu 0.7.0 and fmpy's FMU2Slave): pythonfmu's C
+layer returns fmi2OK from every set, get, setup and mode call whatever the Python method
+returns, and fmi2Fatal (instance dead) if it raises; it has no path to fmi2Error. The refusals
+above are therefore fmi2OK with an error message in the log, except fmi2DoStep, which returns
+fmi2Discard (``do_step`` returning False; pythonfmu's fmi2Terminated flag then stays true, which
+a master must ignore for these FMUs). No exception ever leaves a callback of this module.
+
+fmi2GetFMUstate saves the mode with the core's snapshot, fmi2SetFMUstate restores both (a state
+saved while stepping can be restored after fmi2Terminate and stepping goes on); restoring
+something that is not a state of this FMU is refused and changes nothing.
+
+Versioning: ``railcosim.fmubuild`` packs this package under ``fmus.fmi_adapter_<fingerprint>``
+(a hash of its source) and points the packed imports there, so two FMUs built from different
+versions of the glue each run their own in one process; :func:`attach` logs the module name.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from enum import Enum
+from typing import Any
+
+from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Fmi2Variability, Integer, Real, String
+from pythonfmu.enums import Fmi2Status
+
+from .spec import VariableSpec
+
+ADAPTER_NAME = __name__.rpartition(".")[0]
+"""Module name of this adapter copy: ``fmus.fmi_adapter`` in the source tree,
+``fmus.fmi_adapter_<fingerprint>`` inside a built FMU."""
+
+
+class Mode(Enum):
+    """States of the FMI 2.0 co-simulation state machine that the adapter distinguishes."""
+
+    INSTANTIATED = "instantiated"
+    INITIALIZATION = "initialization mode"
+    STEPPING = "stepping (slave initialised)"
+    TERMINATED = "terminated"
+
+
+_TYPES: dict[str, type] = {"Real": Real, "Integer": Integer, "Boolean": Boolean,
+                           "String": String}
+_NOT_READABLE: dict[str, Any] = {"Real": math.nan, "Integer": 0, "Boolean": False,
+                                 "String": ""}
+_CONVERT: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boolean": bool,
+                                              "String": str}
+
+
+@dataclass(frozen=True)
+class _State:
+    """What fmi2GetFMUstate hands out: the mode and the core's snapshot."""
+
+    adapter: str
+    mode: Mode
+    core: Any
+
+
+class _Glue:
+    """Per-instance adapter data kept on the slave as ``slave.fmi``."""
+
+    def __init__(self, slave: Fmi2Slave, core: Any) -> None:
+        self.slave = slave
+        self.core = core
+        self.mode = Mode.INSTANTIATED
+        self.init_failure: str | None = None
+        self.types: dict[int, str] = {}
+
+    def log(self, message: str, status: Fmi2Status) -> None:
+        # The FMI logger takes a printf-style format string: escape '%' in our text.
+        self.slave.log(message.replace("%", "%%"), status)
+
+    def error(self, message: str) -> None:
+        self.log(message, Fmi2Status.error)
+
+    def info(self, message: str) -> None:
+        self.log(message, Fmi2Status.ok)
+
+
+def attach(slave: Fmi2Slave, core: Any) -> None:
+    """Register the core's variables on ``slave`` behind guarded getters and setters."""
+    glue = _Glue(slave, core)
+    slave.fmi = glue
+    slave.core = core
+    # Read by railcosim.fmubuild to write units into modelDescription.xml.
+    slave.variable_units = {}
+    for spec, getter, setter in core.variables():
+        variable = _TYPES[spec.type](
+            spec.name,
+            causality=Fmi2Causality[spec.causality],
+            variability=Fmi2Variability[spec.variability],
+            description=spec.description,
+            getter=_guarded_getter(glue, spec, getter),
+            setter=None if setter is None else _guarded_setter(glue, spec.name, setter),
+        )
+        slave.register_variable(variable)
+        glue.types[variable.value_reference] = spec.type
+        if spec.unit is not None:
+            slave.variable_units[spec.name] = spec.unit
+    glue.info(f"railcosim FMI adapter {ADAPTER_NAME}")
+
+
+def _guarded_getter(glue: _Glue, spec: VariableSpec, getter: Callable[[], Any]):
+    fallback = _NOT_READABLE[spec.type]
+
+    def get() -> Any:
+        try:
+            return getter()
+        except Exception as error:  # never raise into pythonfmu (fmi2Fatal)
+            glue.error(f"reading {spec.name} failed, {fallback!r} returned: {error}")
+            return fallback
+
+    return get
+
+
+def _guarded_setter(glue: _Glue, name: str, setter: Callable[[Any], None]):
+    def set_value(value: Any) -> None:
+        try:
+            setter(value)
+        except Exception as error:  # never raise into pythonfmu (fmi2Fatal)
+            glue.error(f"setting {name} = {value!r} ignored: {error}")
+
+    return set_value
+
+
+def _set_refusal(glue: _Glue, variable: Any, value: Any) -> str | None:
+    """None if ``variable`` may be set to ``value`` now, else why not (FMI 2.0 4.2.4)."""
+    causality, variability = variable.causality, variable.variability
+    if variable.setter is None or causality not in (Fmi2Causality.parameter,
+                                                    Fmi2Causality.input):
+        return f"{variable.name} has causality {causality.name}: it cannot be set"
+    if glue.mode is Mode.TERMINATED:
+        return "no variable can be set after fmi2Terminate"
+    if glue.mode is Mode.STEPPING and causality is Fmi2Causality.parameter and \
+            variability is not Fmi2Variability.tunable:
+        return (f"{variable.name} is a {variability.name} parameter: it cannot change after "
+                "fmi2ExitInitializationMode")
+    if causality is Fmi2Causality.parameter and glue.types[variable.value_reference] == "Real" \
+            and not math.isfinite(value):
+        return f"{variable.name} = {value!r}: a parameter must be finite"
+    return None
+
+
+def _set(slave: Fmi2Slave, kind: str, function: str, vrs: Any, values: Any) -> None:
+    glue: _Glue = slave.fmi
+    try:
+        pairs = list(zip(vrs, values, strict=True))
+    except Exception as error:  # never raise into pythonfmu
+        glue.error(f"{function}: unreadable arguments ignored: {error}")
+        return
+    for vr, value in pairs:
+        try:
+            variable = slave.vars.get(vr)
+            if variable is None:
+                glue.error(f"{function}: value reference {vr!r} ignored: no such variable "
+                           f"(0..{len(slave.vars) - 1})")
+                continue
+            actual = glue.types[vr]
+            if actual != kind:
+                glue.error(f"{function}: {variable.name} (value reference {vr}) is of type "
+                           f"{actual}: set it with fmi2Set{actual}; value {value!r} ignored")
+                continue
+            value = _CONVERT[kind](value)
+            reason = _set_refusal(glue, variable, value)
+            if reason is not None:
+                glue.error(f"{function}: {reason} ({glue.mode.value}); value {value!r} ignored")
+                continue
+            variable.setter(value)
+        except Exception as error:  # never raise into pythonfmu
+            glue.error(f"{function}: value reference {vr!r} = {value!r} ignored: {error}")
+
+
+def _get(slave: Fmi2Slave, kind: str, function: str, vrs: Any) -> list[Any]:
+    glue: _Glue = slave.fmi
+    fallback = _NOT_READABLE[kind]
+    result: list[Any] = []
+    try:
+        references = list(vrs)
+    except Exception as error:  # never raise into pythonfmu
+        glue.error(f"{function}: unreadable value references: {error}")
+        return result
+    for vr in references:
+        try:
+            variable = slave.vars.get(vr)
+            if variable is None:
+                glue.error(f"{function}: value reference {vr!r}: no such variable "
+                           f"(0..{len(slave.vars) - 1}); {fallback!r} returned")
+            elif glue.types[vr] != kind:
+                glue.error(f"{function}: {variable.name} (value reference {vr}) is of type "
+                           f"{glue.types[vr]}: read it with fmi2Get{glue.types[vr]}; "
+                           f"{fallback!r} returned")
+            else:
+                result.append(_CONVERT[kind](variable.getter()))
+                continue
+        except Exception as error:  # never raise into pythonfmu
+            glue.error(f"{function}: value reference {vr!r} unreadable, {fallback!r} "
+                       f"returned: {error}")
+        result.append(fallback)
+    return result
+
+
+def set_real(self: Fmi2Slave, vrs: Any, values: Any) -> None:
+    _set(self, "Real", "fmi2SetReal", vrs, values)
+
+
+def set_integer(self: Fmi2Slave, vrs: Any, values: Any) -> None:
+    _set(self, "Integer", "fmi2SetInteger", vrs, values)
+
+
+def set_boolean(self: Fmi2Slave, vrs: Any, values: Any) -> None:
+    _set(self, "Boolean", "fmi2SetBoolean", vrs, values)
+
+
+def set_string(self: Fmi2Slave, vrs: Any, values: Any) -> None:
+    _set(self, "String", "fmi2SetString", vrs, values)
+
+
+def get_real(self: Fmi2Slave, vrs: Any) -> list[float]:
+    return _get(self, "Real", "fmi2GetReal", vrs)
+
+
+def get_integer(self: Fmi2Slave, vrs: Any) -> list[int]:
+    return _get(self, "Integer", "fmi2GetInteger", vrs)
+
+
+def get_boolean(self: Fmi2Slave, vrs: Any) -> list[bool]:
+    return _get(self, "Boolean", "fmi2GetBoolean", vrs)
+
+
+def get_string(self: Fmi2Slave, vrs: Any) -> list[str]:
+    return _get(self, "String", "fmi2GetString", vrs)
+
+
+def _refuse(glue: _Glue, function: str, allowed: str) -> None:
+    glue.error(f"{function} refused in {glue.mode.value} (allowed only in {allowed}, FMI 2.0 "
+               "section 4.2.4); nothing changed")
+
+
+def setup_experiment(self: Fmi2Slave, start_time: float, stop_time: float | None = None,
+                     tolerance: float | None = None) -> None:
+    glue: _Glue = self.fmi
+    if glue.mode is not Mode.INSTANTIATED:
+        _refuse(glue, "fmi2SetupExperiment", Mode.INSTANTIATED.value)
+        return
+    try:
+        start = float(start_time)
+        if not math.isfinite(start):
+            glue.error(f"fmi2SetupExperiment: start time {start_time!r} s must be finite; "
+                       "nothing changed")
+            return
+        glue.core.setup_experiment(start)
+    except Exception as error:  # never raise into pythonfmu
+        glue.error(f"fmi2SetupExperiment failed: {error}")
+
+
+def enter_initialization_mode(self: Fmi2Slave) -> None:
+    glue: _Glue = self.fmi
+    if glue.mode is not Mode.INSTANTIATED:
+        _refuse(glue, "fmi2EnterInitializationMode", Mode.INSTANTIATED.value)
+        return
+    glue.mode = Mode.INITIALIZATION
+
+
+def exit_initialization_mode(self: Fmi2Slave) -> None:
+    glue: _Glue = self.fmi
+    if glue.mode is not Mode.INITIALIZATION:
+        _refuse(glue, "fmi2ExitInitializationMode", Mode.INITIALIZATION.value)
+        return
+    try:
+        reason = glue.core.exit_initialisation()
+    except Exception as error:  # never raise into pythonfmu
+        reason = f"initialisation failed: {error}"
+    glue.init_failure = reason
+    if reason is not None:
+        # Stay in initialisation mode: the host may correct the values and try again.
+        glue.error(reason)
+        return
+    glue.mode = Mode.STEPPING
+
+
+def do_step(self: Fmi2Slave, current_time: float, step_size: float) -> bool:
+    """One communication step; False (fmi2Discard) with the reason logged if refused."""
+    glue: _Glue = self.fmi
+    if glue.mode is not Mode.STEPPING:
+        reason = (f"fmi2DoStep refused in {glue.mode.value} (allowed only in "
+                  f"{Mode.STEPPING.value}); nothing changed")
+        if glue.init_failure is not None:
+            reason += f"; {glue.init_failure}"
+    else:
+        try:
+            reason = glue.core.do_step(current_time, step_size)
+        except Exception as error:  # never raise into pythonfmu
+            reason = f"step from t = {current_time!r} s failed unexpectedly: {error!r}"
+    if reason is None:
+        return True
+    glue.log(reason, Fmi2Status.discard)
+    return False
+
+
+def terminate(self: Fmi2Slave) -> None:
+    glue: _Glue = self.fmi
+    if glue.mode is not Mode.STEPPING:
+        _refuse(glue, "fmi2Terminate", Mode.STEPPING.value)
+        return
+    glue.mode = Mode.TERMINATED
+
+
+def get_state(self: Fmi2Slave) -> _State | None:
+    glue: _Glue = self.fmi
+    try:
+        return _State(ADAPTER_NAME, glue.mode, glue.core.snapshot())
+    except Exception as error:  # never raise into pythonfmu
+        glue.error(f"fmi2GetFMUstate: saving the FMU state failed: {error}")
+        return None
+
+
+def set_state(self: Fmi2Slave, state: Any) -> None:
+    glue: _Glue = self.fmi
+    if not isinstance(state, _State) or state.adapter != ADAPTER_NAME:
+        glue.error(f"fmi2SetFMUstate: {type(state).__name__} is not a state saved by this "
+                   "FMU; state unchanged")
+        return
+    try:
+        glue.core.restore(state.core)
+    except Exception as error:  # never raise into pythonfmu
+        glue.error(f"fmi2SetFMUstate: restoring the FMU state failed, state unchanged: {error}")
+        return
+    glue.mode = state.mode
+
+
+_INSTALLED: dict[str, Callable[..., Any]] = {
+    "setup_experiment": setup_experiment,
+    "enter_initialization_mode": enter_initialization_mode,
+    "exit_initialization_mode": exit_initialization_mode,
+    "terminate": terminate,
+    "set_real": set_real,
+    "set_integer": set_integer,
+    "set_boolean": set_boolean,
+    "set_string": set_string,
+    "get_real": get_real,
+    "get_integer": get_integer,
+    "get_boolean": get_boolean,
+    "get_string": get_string,
+    "_get_fmu_state": get_state,
+    "_set_fmu_state": set_state,
+}
+
+
+def fmi_callbacks(cls: type) -> type:
+    """Class decorator: install this adapter's FMI callbacks on a pythonfmu slave class.
+
+    ``do_step`` must already be this module's (assigned in the class body, where pythonfmu's
+    abstract method is replaced).
+    """
+    if cls.__dict__.get("do_step") is not do_step:
+        raise TypeError(f"{cls.__name__}: write 'do_step = adapter.do_step' in the class body")
+    for name, function in _INSTALLED.items():
+        setattr(cls, name, function)
+    return cls
