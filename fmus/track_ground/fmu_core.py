@@ -73,6 +73,19 @@ __all__ = [
 DEFAULT_CONTACT_COUNT = 2
 """Contacts (wheels on the modelled rail) of the default FMU: the paper's bogie."""
 
+DEFAULT_FIRST_CONTACT_X = 9.0023
+"""Start value of ``contact[1].x`` (m): wheel 1 of the paper case (the vehicle FMU's default
+``first_wheel_position``); contact i starts :data:`DEFAULT_CONTACT_SPACING` * (i - 1) behind."""
+DEFAULT_CONTACT_SPACING = 2.9
+"""Distance between neighbouring default contacts (m): the X2 bogie's wheelbase."""
+DEFAULT_CONTACT_FORCE = 18250.0 / 2.0 * 9.81
+"""Start value of every ``contact[i].force`` (N): the static wheel load P0/2 g of the vehicle
+FMU's default X2000 bogie (Table 1: P0 = 18.25 t, g = 9.81 m/s2), 89 516.25 N, which is the
+vehicle FMU's static contact force; with these inputs the track starts from the statics of the
+default pair even if a host sets no input before fmi2ExitInitializationMode."""
+DEFAULT_SPEED = 200.0 / 3.6
+"""Default ``initial_speed`` (m/s): the paper's 200 km/h, the vehicle FMU's default speed."""
+
 _PROBE_GROUPS = ("rail_at_sleeper", "sleeper", "ballast_bottom", "rail", "soil_surface")
 
 
@@ -150,7 +163,7 @@ STUDY_PARAMETERS: tuple[StudyParameter, ...] = (
     StudyParameter("probe_soil_x", "Real", "m", _PAPER.sleeper_position(30),
                    "Track position of the probe.soil_surface outputs (default: under sleeper "
                    "30; zero on a rigid base)"),
-    StudyParameter("initial_speed", "Real", "m/s", 0.0,
+    StudyParameter("initial_speed", "Real", "m/s", DEFAULT_SPEED,
                    "Speed of the contacts at the start time, used only for contact[i].rail_vz "
                    "before the first step (afterwards each step's (x(t+H) - x(t))/H)"),
     StudyParameter("cache_directory", "String", None, "",
@@ -428,8 +441,10 @@ class TrackFmuCore:
         self._n = contact_count
         self._default_profile = None if default_profile is None else Path(default_profile)
         self._log = log
-        self._run = _Runtime(values=default_values(), x=np.zeros(contact_count),
-                             force=np.zeros(contact_count))
+        self._run = _Runtime(
+            values=default_values(),
+            x=DEFAULT_FIRST_CONTACT_X - DEFAULT_CONTACT_SPACING * np.arange(contact_count),
+            force=np.full(contact_count, DEFAULT_CONTACT_FORCE))
         self._model_cache: tuple[tuple, TrackParameters, ModalModel] | None = None
         self._setup_cache: tuple[tuple, _Setup] | None = None
         self._init_outputs: _Outputs | None = None

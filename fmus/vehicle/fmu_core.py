@@ -58,6 +58,11 @@ from .parameters import VehicleParameters, x2000_parameters
 DEFAULT_SPEED = 200.0 / 3.6
 """Train speed of the paper's simulations, 200 km/h (m/s)."""
 
+DEFAULT_FIRST_WHEEL_POSITION = 9.0023
+"""x of wheel 1 at the start time in the paper case (m; cases/paper_*.toml): with the X2
+wheelbase wheel 2 starts at 6.1023 m, both on the default 100-bay track. The track FMU's
+default contact inputs are the same positions, so the two FMUs' defaults form a working pair."""
+
 # Model parameters exposed by the FMU: field name -> (unit, description).
 _MODEL_PARAMETERS: dict[str, tuple[str, str]] = {
     "axle_load": ("kg", "Static axle load P0 (Table 1: 18.25 t); wheel load P0/2*g"),
@@ -105,7 +110,7 @@ class VehicleFmuCore:
         self._run = _Runtime(
             parameter_values={name: float(getattr(defaults, name)) for name in names},
             speed=DEFAULT_SPEED,
-            first_wheel_position=0.0,
+            first_wheel_position=DEFAULT_FIRST_WHEEL_POSITION,
             rail_z=zeros.copy(),
             rail_vz=zeros.copy(),
             rail_now_z=zeros.copy(),

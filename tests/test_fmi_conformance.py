@@ -1,0 +1,365 @@
+"""FMI 2.0 conformance of both project FMUs through fmpy's low-level FMU2Slave (issue 20).
+
+Each test drives a built FMU through its raw FMI calls and asserts the status code the host sees
+and that a refused call changes nothing (outputs after it bit-identical to an instance that never
+received it). The status of a refusal is what pythonfmu 0.7 can return (see
+``fmus/fmi_adapter/glue.py``): fmi2OK with a logged error (status fmi2Error in the log) for
+sets, gets and mode calls, fmi2Discard for fmi2DoStep; never fmi2Fatal, and the instance stays
+usable. The track is 10 bays on a rigid base (modal model reduced once into a session folder).
+"""
+
+from __future__ import annotations
+
+import math
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from fmpy import calloc, extract, free, read_model_description
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+)
+
+from railcosim.fmubuild import adapter_fingerprint, package_directory
+
+OK, DISCARD, ERROR = 0, 2, 3
+LOG: list[tuple[int, str]] = []
+
+
+def _record(environment, instance, status, category, message) -> None:
+    LOG.append((status, message.decode("utf-8", "replace")))
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_record)
+_ALLOCATE = fmi2CallbackAllocateMemoryTYPE(calloc)
+_FREE = fmi2CallbackFreeMemoryTYPE(free)
+CALLBACKS = fmi2CallbackFunctions(logger=_LOGGER, allocateMemory=_ALLOCATE, freeMemory=_FREE)
+
+H = 1e-4
+
+
+def errors() -> str:
+    return "\n".join(message for status, message in LOG if status == ERROR)
+
+
+def status(call, *args) -> int:
+    """Status code of an fmpy call (fmpy raises for statuses above fmi2Warning)."""
+    try:
+        call(*args)
+    except FMICallException as error:
+        return error.status
+    return OK
+
+
+class Instance:
+    """One instance of a built FMU with name-based access."""
+
+    def __init__(self, path: Path, name: str) -> None:
+        self.description = read_model_description(str(path))
+        self.unzipped = extract(str(path))
+        self.fmu = FMU2Slave(guid=self.description.guid, unzipDirectory=self.unzipped,
+                             modelIdentifier=self.description.coSimulation.modelIdentifier,
+                             instanceName=name)
+        self.ref = {v.name: v.valueReference for v in self.description.modelVariables}
+        self.type = {v.name: v.type for v in self.description.modelVariables}
+        self.fmu.instantiate(callbacks=CALLBACKS, loggingOn=True)
+
+    def outputs(self) -> list[float]:
+        names = [v.name for v in self.description.modelVariables
+                 if v.causality == "output"]
+        return self.fmu.getReal([self.ref[n] for n in names])
+
+    def real(self, name: str) -> float:
+        return self.fmu.getReal([self.ref[name]])[0]
+
+    def free(self) -> None:
+        self.fmu.freeInstance()
+        shutil.rmtree(self.unzipped, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def conformance_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return tmp_path_factory.mktemp("conformance_modal")
+
+
+def _start(kind: str, path: Path, cache: Path, name: str = "i") -> Instance:
+    """Instance in initialisation mode with the small test case's values set."""
+    inst = Instance(path, name)
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.fmu.enterInitializationMode()
+    if kind == "track":
+        inst.fmu.setString([inst.ref["subsoil"], inst.ref["cache_directory"]],
+                           ["rigid", str(cache)])
+        inst.fmu.setInteger([inst.ref["bays"], inst.ref["probe_sleeper"]], [10, 5])
+        inst.fmu.setReal([inst.ref[n] for n in ("probe_rail_x", "probe_soil_x",
+                                                "contact[1].x", "contact[2].x")],
+                         [3.0, 3.0, 4.0, 1.1])
+    else:
+        inst.fmu.setReal([inst.ref["first_wheel_position"]], [4.0])
+    return inst
+
+
+def _input_names(kind: str) -> tuple[str, str]:
+    return ("contact[1].force", "contact[1].x") if kind == "track" else \
+        ("contact[1].rail_z", "contact[1].rail_vz")
+
+
+def _drive(inst: Instance, kind: str, t: float, steps: int) -> float:
+    """``steps`` steps with inputs that change each step; returns the end time."""
+    first, _ = _input_names(kind)
+    for _ in range(steps):
+        value = 9.0e4 * (1 + 0.1 * math.sin(500 * t)) if kind == "track" else 1e-5 * math.sin(
+            500 * t)
+        inst.fmu.setReal([inst.ref[first]], [value])
+        if kind == "track":
+            inst.fmu.setReal([inst.ref["contact[1].x"], inst.ref["contact[2].x"]],
+                             [4.0 + 55.0 * (t + H), 1.1 + 55.0 * (t + H)])
+        assert status(inst.fmu.doStep, t, H) == OK
+        t += H
+    return t
+
+
+@pytest.fixture(scope="module")
+def fmus(vehicle_fmu: Path, track_fmu: Path) -> dict[str, Path]:
+    return {"vehicle": vehicle_fmu, "track": track_fmu}
+
+
+KINDS = ("vehicle", "track")
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_illegal_mode_calls_are_refused_and_change_nothing(kind, fmus, conformance_cache):
+    """A second setupExperiment / enterInitializationMode / exitInitializationMode after
+    stepping (CoFmuPy's restart) and doStep before initialisation or after terminate are refused
+    with a logged error; the run continues bit-identically to one without them."""
+    reference = _start(kind, fmus[kind], conformance_cache, "ref")
+    tested = _start(kind, fmus[kind], conformance_cache, "test")
+    LOG.clear()
+    assert status(tested.fmu.doStep, 0.0, H) == DISCARD  # still in initialisation mode
+    for inst in (reference, tested):
+        inst.fmu.exitInitializationMode()
+    t = _drive(reference, kind, 0.0, 5)
+    assert _drive(tested, kind, 0.0, 5) == t
+    LOG.clear()
+    assert status(tested.fmu.setupExperiment, None, 0.0) == OK
+    assert status(tested.fmu.enterInitializationMode) == OK
+    first, _ = _input_names(kind)
+    tested.fmu.setReal([tested.ref[first]], [0.0])  # an input: still allowed while stepping
+    assert status(tested.fmu.exitInitializationMode) == OK
+    refusals = errors()
+    for call in ("fmi2SetupExperiment", "fmi2EnterInitializationMode",
+                 "fmi2ExitInitializationMode"):
+        assert f"{call} refused in stepping" in refusals
+    reference.fmu.setReal([reference.ref[first]], [0.0])
+    assert tested.outputs() == reference.outputs()
+    assert _drive(tested, kind, t, 3) == _drive(reference, kind, t, 3)
+    assert tested.outputs() == reference.outputs()
+    # after terminate: no step, no set
+    tested.fmu.terminate()
+    LOG.clear()
+    assert status(tested.fmu.doStep, t + 3 * H, H) == DISCARD
+    tested.fmu.setReal([tested.ref[first]], [123.0])
+    assert "after fmi2Terminate" in errors()
+    assert tested.real(first) != 123.0
+    assert status(tested.fmu.terminate) == OK and "fmi2Terminate refused" in errors()
+    for inst in (reference, tested):
+        inst.free()
+
+
+def _variable(inst: Instance, **conditions: str) -> str:
+    for v in inst.description.modelVariables:
+        if all(getattr(v, key) == value for key, value in conditions.items()):
+            return v.name
+    raise LookupError(conditions)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_every_getter_and_setter_with_every_type_and_invalid_references(kind, fmus,
+                                                                        conformance_cache):
+    """Each fmi2Get/Set* on a variable of another type, on an unknown value reference, on an
+    output and (while stepping) on a fixed parameter: fmi2OK, an error naming the variable and
+    the setter to use, nothing set, instance still steps."""
+    inst = _start(kind, fmus[kind], conformance_cache)
+    fmu, ref = inst.fmu, inst.ref
+    integer = _variable(inst, type="Integer", causality="parameter") if kind == "track" else \
+        _variable(inst, type="Integer")
+    real_parameter = _variable(inst, type="Real", causality="parameter")
+    output = _variable(inst, type="Real", causality="output")
+    before = {name: v for name, v in ((integer, fmu.getInteger([ref[integer]])[0]),
+                                      (real_parameter, fmu.getReal([ref[real_parameter]])[0]))}
+    LOG.clear()
+    setters = {"Real": (fmu.setReal, 1.5), "Integer": (fmu.setInteger, 2),
+               "Boolean": (fmu.setBoolean, True), "String": (fmu.setString, "x")}
+    for setter_type, (setter, value) in setters.items():
+        for name in (integer, real_parameter):
+            if inst.type[name] != setter_type:
+                assert status(setter, [ref[name]], [value]) == OK
+                assert f"{name} (value reference {ref[name]}) is of type {inst.type[name]}: " \
+                       f"set it with fmi2Set{inst.type[name]}" in errors()
+        assert status(setter, [99999], [value]) == OK
+        assert "value reference 99999 ignored: no such variable" in errors()
+    assert fmu.getInteger([ref[integer]])[0] == before[integer]
+    assert fmu.getReal([ref[real_parameter]])[0] == before[real_parameter]
+    # getters: wrong type / unknown reference read a neutral value with an error logged
+    LOG.clear()
+    assert math.isnan(fmu.getReal([ref[integer]])[0])
+    assert fmu.getInteger([ref[real_parameter]])[0] == 0
+    assert fmu.getBoolean([99999])[0] is False or fmu.getBoolean([99999])[0] == 0
+    assert fmu.getString([ref[real_parameter]])[0] in (b"", "")
+    assert errors().count("read it with fmi2Get") == 3
+    # an output and a NaN parameter are refused
+    LOG.clear()
+    fmu.setReal([ref[output]], [1.0])
+    fmu.setReal([ref[real_parameter]], [math.nan])
+    assert f"{output} has causality output: it cannot be set" in errors()
+    assert f"{real_parameter} = nan: a parameter must be finite" in errors()
+    assert fmu.getReal([ref[real_parameter]])[0] == before[real_parameter]
+    if kind == "track":  # a String parameter through fmi2SetReal (CoFmuPy's start values)
+        assert status(fmu.setReal, [ref["subsoil"]], [0.0]) == OK
+        assert fmu.getString([ref["subsoil"]])[0] == b"rigid"
+    fmu.exitInitializationMode()
+    LOG.clear()
+    fmu.setReal([ref[real_parameter]], [before[real_parameter] * 2])
+    assert f"{real_parameter} is a fixed parameter: it cannot change after " \
+           "fmi2ExitInitializationMode" in errors()
+    assert fmu.getReal([ref[real_parameter]])[0] == before[real_parameter]
+    assert _drive(inst, kind, 0.0, 2) == pytest.approx(2 * H)
+    inst.free()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf])
+def test_non_finite_input_discards_and_the_instance_recovers(kind, bad, fmus,
+                                                             conformance_cache):
+    """A non-finite input is taken; the next doStep returns fmi2Discard naming nothing
+    changed, and with the input corrected the run goes on as if it had never been set."""
+    reference = _start(kind, fmus[kind], conformance_cache, "ref")
+    tested = _start(kind, fmus[kind], conformance_cache, "test")
+    for inst in (reference, tested):
+        inst.fmu.exitInitializationMode()
+    t = _drive(reference, kind, 0.0, 2)
+    _drive(tested, kind, 0.0, 2)
+    first, _ = _input_names(kind)
+    before = tested.outputs()
+    tested.fmu.setReal([tested.ref[first]], [bad])
+    LOG.clear()
+    assert status(tested.fmu.doStep, t, H) == DISCARD
+    assert tested.outputs() == before
+    assert _drive(tested, kind, t, 2) == _drive(reference, kind, t, 2)
+    assert tested.outputs() == reference.outputs()
+    for inst in (reference, tested):
+        inst.free()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_state_get_set_free_in_odd_orders(kind, fmus, conformance_cache):
+    """States saved at two times, freed out of order, restored twice and after terminate: each
+    restore reproduces the outputs at its time and the run from there bit for bit."""
+    inst = _start(kind, fmus[kind], conformance_cache)
+    fmu = inst.fmu
+    early = fmu.getFMUstate()  # in initialisation mode
+    fmu.exitInitializationMode()
+    t1 = _drive(inst, kind, 0.0, 2)
+    s1 = fmu.getFMUstate()
+    out1 = inst.outputs()
+    t2 = _drive(inst, kind, t1, 3)
+    s2 = fmu.getFMUstate()
+    out2 = inst.outputs()
+    after2 = (_drive(inst, kind, t2, 2), inst.outputs())
+    fmu.setFMUstate(s1)
+    assert inst.outputs() == out1
+    fmu.freeFMUstate(s1)  # freed while the instance runs from it
+    assert _drive(inst, kind, t1, 3) == t2 and inst.outputs() == out2
+    fmu.setFMUstate(s2)
+    fmu.setFMUstate(s2)
+    assert (_drive(inst, kind, t2, 2), inst.outputs()) == after2
+    fmu.terminate()
+    fmu.setFMUstate(s2)  # a stepping state restored after terminate: stepping again
+    assert (_drive(inst, kind, t2, 2), inst.outputs()) == after2
+    fmu.setFMUstate(early)  # back to initialisation mode: doStep refused until exit
+    assert status(fmu.doStep, 0.0, H) == DISCARD
+    fmu.exitInitializationMode()
+    assert _drive(inst, kind, 0.0, 2) == t1 and inst.outputs() == out1
+    fmu.freeFMUstate(early)
+    fmu.freeFMUstate(s2)
+    inst.free()
+
+
+def test_instantiate_free_cycles_reproduce_the_run(fmus, conformance_cache):
+    """Four instantiate/initialise/step/free cycles of both FMUs in one process, with up to
+    two live instances of each, give identical outputs."""
+    results = []
+    for cycle in range(4):
+        instances = [_start(kind, fmus[kind], conformance_cache, f"{kind}{cycle}")
+                     for kind in KINDS for _ in range(1 + cycle % 2)]
+        row = []
+        for inst, kind in zip(instances, [k for k in KINDS for _ in range(1 + cycle % 2)],
+                              strict=True):
+            inst.fmu.exitInitializationMode()
+            _drive(inst, kind, 0.0, 3)
+            row.append((kind, inst.outputs()))
+            inst.fmu.terminate()
+        for inst in instances:
+            inst.free()
+        results.append(sorted({(k, tuple(o)) for k, o in row}))
+    assert all(r == results[0] for r in results)
+    assert len(results[0]) == 2
+
+
+@pytest.mark.slow
+def test_two_adapter_versions_run_side_by_side(tmp_path: Path, vehicle_fmu: Path):
+    """A track FMU built from a changed adapter and the vehicle FMU built from the project's
+    one, loaded in one process: each runs its own glue (its own module, its own marker)."""
+    source = package_directory("fmus.fmi_adapter")
+    changed = tmp_path / "fmi_adapter"
+    shutil.copytree(source, changed, ignore=shutil.ignore_patterns("__pycache__"))
+    glue = changed / "glue.py"
+    glue.write_text(glue.read_text().replace('glue.info(f"railcosim FMI adapter {ADAPTER_NAME}")',
+                                             'glue.info(f"railcosim FMI adapter {ADAPTER_NAME} '
+                                             '(test build)")'))
+    # Built in a fresh process: this one has imported fmus.track_ground from an FMU's
+    # (since deleted) extracted folder, which the build would take as the source.
+    build = (
+        "import sys\n"
+        "from railcosim.fmubuild import PROJECT_FMUS, build_fmu\n"
+        "spec = PROJECT_FMUS['track_ground']\n"
+        "print(build_fmu(spec.script_path(), sys.argv[1], packages=spec.packages,\n"
+        "                resource_files=spec.resource_files, adapter=sys.argv[2]))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", build, str(tmp_path / "track"), str(changed)],
+                          capture_output=True, text=True, check=True)
+    track = Path(done.stdout.strip().splitlines()[-1])
+    ours, theirs = adapter_fingerprint(source), adapter_fingerprint(changed)
+    assert ours != theirs
+    # Loaded in a fresh process too (a second track library in a process that has run and
+    # freed other track instances crashed there; the own-process loading is what is tested).
+    load = (
+        "import sys, os\n"
+        "sys.path.insert(0, sys.argv[3])\n"
+        "import test_fmi_conformance as t\n"
+        "names = []\n"
+        "for path, name in ((sys.argv[1], 'v'), (sys.argv[2], 't'), (sys.argv[1], 'v2')):\n"
+        "    inst = t.Instance(t.Path(path), name)\n"
+        "    inst.fmu.setupExperiment(startTime=0.0)  # pythonfmu passes on the log then\n"
+        "    names.append(inst)\n"
+        "for _, m in t.LOG:\n"
+        "    if m.startswith('railcosim FMI adapter'):\n"
+        "        print(m)\n"
+        "sys.stdout.flush()\n"
+        "os._exit(0)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", load, str(vehicle_fmu), str(track),
+                           str(Path(__file__).parent)], capture_output=True, text=True,
+                          check=True)
+    assert done.stdout.splitlines() == [
+        f"railcosim FMI adapter fmus.fmi_adapter_{ours}",
+        f"railcosim FMI adapter fmus.fmi_adapter_{theirs} (test build)",
+        f"railcosim FMI adapter fmus.fmi_adapter_{ours}",  # a vehicle after the changed track
+    ]
