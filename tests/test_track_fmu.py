@@ -209,7 +209,8 @@ def test_model_description_declares_the_interface(track_fmu):
 def test_initial_outputs_are_the_unreduced_static_deflection(track_fmu, ci_track):
     values, params, system, model = ci_track("stiff")
     x, force = (9.525, 6.625), (WHEEL_LOAD, 1.1 * WHEEL_LOAD)
-    with running_track(track_fmu, values, x=x, force=force) as track:
+    # at rest: initial_speed 0 (the default is the paper's 55.6 m/s, which moves the load)
+    with running_track(track_fmu, {**values, "initial_speed": 0.0}, x=x, force=force) as track:
         during = track.get(*OUTPUTS)
         track.fmu.exitInitializationMode()
         after = dict(zip(OUTPUTS, track.get(*OUTPUTS), strict=True))

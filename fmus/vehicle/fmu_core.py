@@ -23,6 +23,9 @@ before the next fmi2DoStep: the FMU has no direct feedthrough in co-simulation.
 In initialisation mode the inputs are the rail at the start time: the outputs describe the
 static equilibrium on the rail positions set so far, and leaving initialisation mode fixes
 that equilibrium (and those rail values, as the start of the first step) as the initial state.
+If no rail input is set before fmi2ExitInitializationMode, the first fmi2DoStep instead takes
+its rail inputs as the rail at the start time too (held over that step) and starts from the
+static equilibrium on them: a host that does not initialise the coupling starts from statics.
 
 A step that cannot be completed (non-finite inputs, wrong communication point, integration
 failure) leaves the state untouched at the start of the step and returns a reason, which the
@@ -94,6 +97,11 @@ class _Runtime:
     time: float = 0.0
     initialised: bool = False
     state: VehicleState | None = None
+    rail_set: bool = False
+    """Whether a host set a rail input before the end of initialisation."""
+    rail_from_first_step: bool = False
+    """Initialised with no rail input set: the first fmi2DoStep takes its rail inputs as the
+    rail at the start time and starts from the static equilibrium on them."""
 
 
 class VehicleFmuCore:
@@ -158,12 +166,14 @@ class VehicleFmuCore:
     def _set_rail_z(self, index: int, value: float) -> None:
         self._run.rail_z[index] = value
         if not self._run.initialised:  # in initialisation the input is the rail at start
+            self._run.rail_set = True
             self._run.rail_now_z[index] = value
             self._invalidate()
 
     def _set_rail_vz(self, index: int, value: float) -> None:
         self._run.rail_vz[index] = value
         if not self._run.initialised:
+            self._run.rail_set = True
             self._run.rail_now_vz[index] = value
 
     def _invalidate(self) -> None:
@@ -228,6 +238,7 @@ class VehicleFmuCore:
         self._run.state = state
         self._run.time = self._run.start_time
         self._run.initialised = True
+        self._run.rail_from_first_step = not self._run.rail_set
         self._invalidate()
         return None
 
@@ -246,11 +257,28 @@ class VehicleFmuCore:
                 f"{run.time!r} s (restore a state or step from the FMU's time)"
             )
         assert run.state is not None
+        if run.rail_from_first_step:
+            # No rail input came before fmi2ExitInitializationMode (a host that knows nothing
+            # of the initialisation sweeps): start from the statics on the first rail inputs,
+            # held over the first step, instead of dropping the wheels onto them.
+            if not (np.all(np.isfinite(run.rail_z)) and np.all(np.isfinite(run.rail_vz))):
+                return f"step from t = {current_time!r} s not completed: rail inputs not finite"
+            first = copy.deepcopy(run)
+            first.rail_now_z = run.rail_z.copy()
+            first.rail_now_vz = np.zeros_like(run.rail_vz)
+            first.rail_vz = np.zeros_like(run.rail_vz)
+            try:
+                first.state = static_equilibrium(self.model(), first.rail_now_z)
+            except ValueError as error:
+                return f"step from t = {current_time!r} s not completed: {error}"
+            first.rail_from_first_step = False
+            run = first  # kept only if the step completes (a discard changes nothing)
         try:
             rail = RailMotion(run.rail_now_z, run.rail_now_vz, run.rail_z, run.rail_vz)
             new_state, outputs = step(self.model(), run.state, rail, step_size)
         except VehicleStepError as error:
             return f"step from t = {current_time!r} s over {step_size!r} s not completed: {error}"
+        self._run = run
         run.state = new_state
         run.time = current_time + step_size
         run.rail_now_z = run.rail_z.copy()
