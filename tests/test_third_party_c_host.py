@@ -88,7 +88,8 @@ def test_c_host_needs_libpython_preloaded(c_host, vehicle_fmu, tmp_path):
     assert len(rows) == 4
     vehicle = x2000_parameters()
     speed = 200 / 3.6  # the FMU's default speed parameter
+    start = 9.0023  # its default first_wheel_position (the paper case)
     for t, x, force in rows:
         # static equilibrium on the rigid rail the unconnected inputs describe (z = 0)
         assert force == pytest.approx(vehicle.static_wheel_load, rel=1e-12)
-        assert x == pytest.approx(speed * t, rel=1e-12, abs=1e-15)
+        assert x == pytest.approx(start + speed * t, rel=1e-12, abs=1e-15)
