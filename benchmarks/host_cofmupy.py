@@ -18,9 +18,10 @@ CoFmuPy 1.0.0 sets every value with fmi2SetReal; the FMUs refuse that for Intege
 variables (logged error). To set ``bays`` and ``subsoil`` the run patches CoFmuPy's
 ``Fmu2Handler._set_variable`` to call the setter of the variable's type (one function).
 
-Figures: largest |force - static load| of contact[1] over the run, for Jacobi and
-Gauss-Seidel, against the same case in the project's fmpy Jacobi loop at the same step
-(``tests/test_default_pair.py`` style), printed as one table.
+Figures: first, smallest and largest force of contact[1] (the force after each step) and the
+largest |force - static load| over the run, for Jacobi and Gauss-Seidel, and for the same
+Jacobi coupling in a plain fmpy loop where the FMUs start from their own consistent values
+(``FMU own``: only bays and subsoil set), printed as one table.
 """
 
 from __future__ import annotations
@@ -64,6 +65,55 @@ def _static_rail(track_fmu: str, cache: str) -> list[float]:
     values = fmu.getReal([ref["contact[1].rail_z"], ref["contact[2].rail_z"]])
     fmu.freeInstance()
     return values
+
+
+def _fmpy_reference(fmus: dict[str, str], cache: str) -> dict:
+    """The same coupling (Jacobi, one step delay) in a plain fmpy loop with only bays and subsoil
+    set: the FMUs start from their own consistent values (docs/hosts.md)."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    instances = {}
+    for key, path in fmus.items():
+        md = read_model_description(path)
+        fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path),
+                        modelIdentifier=md.coSimulation.modelIdentifier, instanceName=key)
+        fmu.instantiate()
+        fmu.setupExperiment(startTime=0.0)
+        fmu.enterInitializationMode()
+        instances[key] = (fmu, {v.name: v.valueReference for v in md.modelVariables})
+    track, tref = instances["track"]
+    vehicle, vref = instances["vehicle"]
+    track.setInteger([tref["bays"]], [BAYS])
+    track.setString([tref["subsoil"], tref["cache_directory"]], ["rigid", cache])
+    for fmu, _ in instances.values():
+        fmu.exitInitializationMode()
+    to_track = [f"contact[{i}].{q}" for i in (1, 2) for q in ("x", "force")]
+    to_vehicle = [f"contact[{i}].{q}" for i in (1, 2) for q in ("rail_z", "rail_vz")]
+    forces = []
+    started = time.perf_counter()
+    t = 0.0
+    for _ in range(round(STOP / STEP)):
+        v_out = vehicle.getReal([vref[n] for n in to_track])
+        t_out = track.getReal([tref[n] for n in to_vehicle])
+        track.setReal([tref[n] for n in to_track], v_out)
+        vehicle.setReal([vref[n] for n in to_vehicle], t_out)
+        vehicle.doStep(t, STEP)
+        track.doStep(t, STEP)
+        t += STEP
+        forces.append(vehicle.getReal([vref["contact[1].force"]])[0])
+    return {"steps": len(forces), "seconds": time.perf_counter() - started, "stopped": None,
+            "first": forces[0], "min": min(forces), "max": max(forces),
+            "max_deviation": max(abs(f - STATIC_WHEEL_LOAD) for f in forces)}
+
+
+def _row(start: str, method: str, r: dict) -> str:
+    def fmt(value, spec=".0f"):
+        return "-" if value is None else format(value, spec)
+
+    return (f"{start:<11} {method:<13} {r['steps']:>6} {r['seconds']:>6.1f} "
+            f"{fmt(r['first']):>10} {fmt(r['min']):>10} {fmt(r['max']):>10} "
+            f"{fmt(r['max_deviation']):>12}  {r['stopped'] or ''}")
 
 
 def _config(fmus: dict[str, str], cache: str, method: str, rail: list[float] | None) -> dict:
@@ -155,14 +205,8 @@ def main() -> None:
                 if not lines:
                     print(f"{start:<11} {method:<13} failed: {done.stderr[-600:]}")
                     continue
-                r = json.loads(lines[-1])
-
-                def fmt(value, spec=".0f"):
-                    return "-" if value is None else format(value, spec)
-
-                print(f"{start:<11} {method:<13} {r['steps']:>6} {r['seconds']:>6.1f} "
-                      f"{fmt(r['first']):>10} {fmt(r['min']):>10} {fmt(r['max']):>10} "
-                      f"{fmt(r['max_deviation']):>12}  {r['stopped'] or ''}")
+                print(_row(start, method, json.loads(lines[-1])))
+        print(_row("FMU own", "fmpy jacobi", _fmpy_reference(fmus, cache)))
 
 
 if __name__ == "__main__":

@@ -226,8 +226,10 @@ def build_fmu(
         built_dir = temp_dir / "built"
         saved_path = list(sys.path)
         sys.modules.pop(module_name, None)
-        # The versioned adapter exists only in the staged resources: import it from there.
-        sys.path.insert(0, str(resources))
+        # The versioned adapter exists only in the staged resources: make it importable from
+        # there, last on the path so that every other package still comes from the source
+        # tree (a staged copy imported now would stay in sys.modules after the folder is gone).
+        sys.path.append(str(resources))
         try:
             units = _variable_units(staged_script, resources)
             built = Path(

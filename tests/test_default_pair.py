@@ -69,3 +69,45 @@ def test_default_pair_in_fmpy(vehicle_fmu: Path, track_fmu: Path, track_cache_ro
     for inst in (vehicle, track):
         inst.fmu.terminate()
         inst.free()
+
+
+@pytest.mark.slow
+def test_default_pair_in_libcosim(vehicle_fmu: Path, track_fmu: Path, track_cache_root: Path,
+                                  monkeypatch: pytest.MonkeyPatch, capsys):
+    """The same in libcosim (fixed step 1e-5 s, outputs at t to inputs): the contact interface
+    connected by name, only bays set; every step completes and the force stays within 20 % of
+    the static load (measured: 77.7 to 98.9 kN, the fmpy loop's figures: the same scheme)."""
+    execution_module = pytest.importorskip("libcosimpy.CosimExecution")
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    from libcosimpy.CosimSlave import CosimLocalSlave
+
+    monkeypatch.setenv("RAILCOSIM_CACHE_DIR", str(track_cache_root))
+    log_output_level(CosimLogLevel.WARNING)
+    execution = execution_module.CosimExecution.from_step_size(round(H * 1e9))
+    index = {name: execution.add_local_slave(CosimLocalSlave(str(path), name))
+             for name, path in (("vehicle", vehicle_fmu), ("track", track_fmu))}
+    refs = {name: {v.name.decode(): v.reference for v in execution.slave_variables(i)}
+            for name, i in index.items()}
+    execution.integer_initial_value(index["track"], refs["track"]["bays"], 30)
+    for i in (1, 2):
+        for source, target, quantity in (("vehicle", "track", "x"),
+                                         ("vehicle", "track", "force"),
+                                         ("track", "vehicle", "rail_z"),
+                                         ("track", "vehicle", "rail_vz")):
+            name = f"contact[{i}].{quantity}"
+            execution.connect_real_variables(index[source], refs[source][name],
+                                             index[target], refs[target][name])
+    observer = CosimObserver.create_last_value()
+    execution.add_observer(observer)
+    forces = []
+    for _ in range(round(STOP / H)):
+        assert execution.step(1)
+        forces.append(observer.last_real_values(
+            index["vehicle"], [refs["vehicle"]["contact[1].force"]])[0])
+    deviation = max(abs(f - STATIC_WHEEL_LOAD) for f in forces)
+    with capsys.disabled():
+        print(f"\ndefault pair in libcosim at {H:g} s to {STOP:g} s: force {min(forces):.0f} "
+              f"to {max(forces):.0f} N, largest deviation from the static load {deviation:.0f} N")
+    assert all(math.isfinite(f) for f in forces)
+    assert deviation < 0.20 * STATIC_WHEEL_LOAD
