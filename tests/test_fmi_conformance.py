@@ -92,6 +92,11 @@ def conformance_cache(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _start(kind: str, path: Path, cache: Path, name: str = "i") -> Instance:
     """Instance in initialisation mode with the small test case's values set."""
     inst = Instance(path, name)
+    _initialise(inst, kind, cache)
+    return inst
+
+
+def _initialise(inst: Instance, kind: str, cache: Path) -> None:
     inst.fmu.setupExperiment(startTime=0.0)
     inst.fmu.enterInitializationMode()
     if kind == "track":
@@ -103,7 +108,6 @@ def _start(kind: str, path: Path, cache: Path, name: str = "i") -> Instance:
                          [3.0, 3.0, 4.0, 1.1])
     else:
         inst.fmu.setReal([inst.ref["first_wheel_position"]], [4.0])
-    return inst
 
 
 def _input_names(kind: str) -> tuple[str, str]:
@@ -170,6 +174,25 @@ def test_illegal_mode_calls_are_refused_and_change_nothing(kind, fmus, conforman
     assert tested.real(first) != 123.0
     assert status(tested.fmu.terminate) == OK and "fmi2Terminate refused" in errors()
     for inst in (reference, tested):
+        inst.free()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_reset_after_stepping_gives_a_fresh_instance(kind, fmus, conformance_cache):
+    """fmi2Reset after steps and terminate (pythonfmu 0.7 creates the Python slave anew): the
+    instance initialises again and repeats a fresh instance's run bit for bit."""
+    fresh = _start(kind, fmus[kind], conformance_cache, "fresh")
+    used = _start(kind, fmus[kind], conformance_cache, "used")
+    used.fmu.exitInitializationMode()
+    _drive(used, kind, 0.0, 4)
+    used.fmu.terminate()
+    assert status(used.fmu.reset) == OK
+    _initialise(used, kind, conformance_cache)
+    for inst in (fresh, used):
+        inst.fmu.exitInitializationMode()
+    assert _drive(used, kind, 0.0, 3) == _drive(fresh, kind, 0.0, 3)
+    assert used.outputs() == fresh.outputs()
+    for inst in (fresh, used):
         inst.free()
 
 

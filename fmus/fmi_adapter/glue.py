@@ -24,6 +24,8 @@ initialisation or after fmi2Terminate, a set of a variable its causality and var
 allow in the current state (fixed parameters only before fmi2ExitInitializationMode, inputs and
 tunable parameters also while stepping, nothing after fmi2Terminate; outputs, calculated
 parameters and constants never). fmi2Get* is answered in every state (it changes nothing).
+fmi2Reset is pythonfmu's: it creates the Python slave anew, so the machine starts again at
+instantiated with default values.
 
 A set or get with an unknown value reference or through the setter/getter of another type
 (fmi2SetReal on an Integer variable, as masters that set every start value with fmi2SetReal
