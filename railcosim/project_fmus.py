@@ -21,7 +21,13 @@ import tempfile
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
-from .fmubuild import PROJECT_FMUS, FmuSpec, build_project_fmu, package_directory
+from .fmubuild import (
+    ADAPTER_PACKAGE,
+    PROJECT_FMUS,
+    FmuSpec,
+    build_project_fmu,
+    package_directory,
+)
 
 __all__ = ["FMU_INSTANCE_NAMES", "default_fmu_dir", "ensure_project_fmus", "source_fingerprint"]
 
@@ -62,6 +68,10 @@ def source_fingerprint(spec: FmuSpec) -> str:
         root = package_directory(package)
         for path in _package_files(package):
             add(f"{package}/{path.relative_to(root).as_posix()}", path.read_bytes())
+    # The shared FMI adapter is packed into every project FMU (railcosim.fmubuild).
+    adapter_root = package_directory(ADAPTER_PACKAGE)
+    for path in _package_files(ADAPTER_PACKAGE):
+        add(f"{ADAPTER_PACKAGE}/{path.relative_to(adapter_root).as_posix()}", path.read_bytes())
     for name, content in sorted(spec.resource_files.items()):
         data = content.read_bytes() if isinstance(content, Path) else str(content).encode()
         add(f"resource/{name}", data)
