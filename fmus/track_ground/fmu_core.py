@@ -45,6 +45,8 @@ from typing import Any
 
 import numpy as np
 
+from fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
+
 from .cache import cache_dir, cache_key, load_or_reduce
 from .dynamics import MovingLoadTrack, TrackOutputs, TrackState
 from .elements import linear_interpolation
@@ -72,26 +74,20 @@ __all__ = [
 DEFAULT_CONTACT_COUNT = 2
 """Contacts (wheels on the modelled rail) of the default FMU: the paper's bogie."""
 
-# Relative tolerance on the communication point handed to fmi2DoStep (masters that sum step
-# sizes and masters that multiply a step counter differ by a few ulps).
-_TIME_TOLERANCE = 1e-9
+DEFAULT_FIRST_CONTACT_X = 9.0023
+"""Start value of ``contact[1].x`` (m): wheel 1 of the paper case (the vehicle FMU's default
+``first_wheel_position``); contact i starts :data:`DEFAULT_CONTACT_SPACING` * (i - 1) behind."""
+DEFAULT_CONTACT_SPACING = 2.9
+"""Distance between neighbouring default contacts (m): the X2 bogie's wheelbase."""
+DEFAULT_CONTACT_FORCE = 18250.0 / 2.0 * 9.81
+"""Start value of every ``contact[i].force`` (N): the static wheel load P0/2 g of the vehicle
+FMU's default X2000 bogie (Table 1: P0 = 18.25 t, g = 9.81 m/s2), 89 516.25 N, which is the
+vehicle FMU's static contact force; with these inputs the track starts from the statics of the
+default pair even if a host sets no input before fmi2ExitInitializationMode."""
+DEFAULT_SPEED = 200.0 / 3.6
+"""Default ``initial_speed`` (m/s): the paper's 200 km/h, the vehicle FMU's default speed."""
 
 _PROBE_GROUPS = ("rail_at_sleeper", "sleeper", "ballast_bottom", "rail", "soil_surface")
-
-
-@dataclass(frozen=True)
-class VariableSpec:
-    """One FMI variable of the track FMU."""
-
-    name: str
-    causality: str
-    """FMI causality: parameter, calculatedParameter, input, output or local."""
-    variability: str
-    """FMI variability: constant, fixed or continuous."""
-    unit: str | None
-    description: str
-    type: str = "Real"
-    """FMI type: Real, Integer or String."""
 
 
 @dataclass(frozen=True)
@@ -168,7 +164,7 @@ STUDY_PARAMETERS: tuple[StudyParameter, ...] = (
     StudyParameter("probe_soil_x", "Real", "m", _PAPER.sleeper_position(30),
                    "Track position of the probe.soil_surface outputs (default: under sleeper "
                    "30; zero on a rigid base)"),
-    StudyParameter("initial_speed", "Real", "m/s", 0.0,
+    StudyParameter("initial_speed", "Real", "m/s", DEFAULT_SPEED,
                    "Speed of the contacts at the start time, used only for contact[i].rail_vz "
                    "before the first step (afterwards each step's (x(t+H) - x(t))/H)"),
     StudyParameter("cache_directory", "String", None, "",
@@ -443,8 +439,10 @@ class TrackFmuCore:
         self._n = contact_count
         self._default_profile = None if default_profile is None else Path(default_profile)
         self._log = log
-        self._run = _Runtime(values=default_values(), x=np.zeros(contact_count),
-                             force=np.zeros(contact_count))
+        self._run = _Runtime(
+            values=default_values(),
+            x=DEFAULT_FIRST_CONTACT_X - DEFAULT_CONTACT_SPACING * np.arange(contact_count),
+            force=np.full(contact_count, DEFAULT_CONTACT_FORCE))
         self._model_cache: tuple[tuple, TrackParameters, ModalModel] | None = None
         self._setup_cache: tuple[tuple, _Setup] | None = None
         self._init_outputs: _Outputs | None = None
@@ -577,7 +575,7 @@ class TrackFmuCore:
         run = self._run
         if not run.initialised:
             return self._init_failure or "doStep called before the end of initialisation"
-        tolerance = _TIME_TOLERANCE * max(1.0, abs(run.time))
+        tolerance = TIME_TOLERANCE * max(1.0, abs(run.time))
         if not (math.isfinite(current_time) and abs(current_time - run.time) <= tolerance):
             return (f"doStep at communication point {current_time!r} s but the FMU is at "
                     f"{run.time!r} s (restore a state or step from the FMU's time)")

@@ -23,6 +23,9 @@ before the next fmi2DoStep: the FMU has no direct feedthrough in co-simulation.
 In initialisation mode the inputs are the rail at the start time: the outputs describe the
 static equilibrium on the rail positions set so far, and leaving initialisation mode fixes
 that equilibrium (and those rail values, as the start of the first step) as the initial state.
+If no rail input is set before fmi2ExitInitializationMode, the first fmi2DoStep instead takes
+its rail inputs as the rail at the start time too (held over that step) and starts from the
+static equilibrium on them: a host that does not initialise the coupling starts from statics.
 
 A step that cannot be completed (non-finite inputs, wrong communication point, integration
 failure) leaves the state untouched at the start of the step and returns a reason, which the
@@ -40,6 +43,8 @@ from typing import Any
 
 import numpy as np
 
+from fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
+
 from .model import (
     RailMotion,
     VehicleModel,
@@ -56,24 +61,10 @@ from .parameters import VehicleParameters, x2000_parameters
 DEFAULT_SPEED = 200.0 / 3.6
 """Train speed of the paper's simulations, 200 km/h (m/s)."""
 
-# Relative tolerance on the communication point handed to fmi2DoStep (masters that sum step
-# sizes and masters that multiply a step counter differ by a few ulps).
-_TIME_TOLERANCE = 1e-9
-
-
-@dataclass(frozen=True)
-class VariableSpec:
-    """One FMI variable of the vehicle FMU."""
-
-    name: str
-    causality: str
-    """FMI causality: parameter, calculatedParameter, input, output or local."""
-    variability: str
-    """FMI variability: constant, fixed or continuous."""
-    unit: str | None
-    description: str
-    type: str = "Real"
-
+DEFAULT_FIRST_WHEEL_POSITION = 9.0023
+"""x of wheel 1 at the start time in the paper case (m; cases/paper_*.toml): with the X2
+wheelbase wheel 2 starts at 6.1023 m, both on the default 100-bay track. The track FMU's
+default contact inputs are the same positions, so the two FMUs' defaults form a working pair."""
 
 # Model parameters exposed by the FMU: field name -> (unit, description).
 _MODEL_PARAMETERS: dict[str, tuple[str, str]] = {
@@ -106,6 +97,11 @@ class _Runtime:
     time: float = 0.0
     initialised: bool = False
     state: VehicleState | None = None
+    rail_set: bool = False
+    """Whether a host set a rail input before the end of initialisation."""
+    rail_from_first_step: bool = False
+    """Initialised with no rail input set: the first fmi2DoStep takes its rail inputs as the
+    rail at the start time and starts from the static equilibrium on them."""
 
 
 class VehicleFmuCore:
@@ -122,7 +118,7 @@ class VehicleFmuCore:
         self._run = _Runtime(
             parameter_values={name: float(getattr(defaults, name)) for name in names},
             speed=DEFAULT_SPEED,
-            first_wheel_position=0.0,
+            first_wheel_position=DEFAULT_FIRST_WHEEL_POSITION,
             rail_z=zeros.copy(),
             rail_vz=zeros.copy(),
             rail_now_z=zeros.copy(),
@@ -170,12 +166,14 @@ class VehicleFmuCore:
     def _set_rail_z(self, index: int, value: float) -> None:
         self._run.rail_z[index] = value
         if not self._run.initialised:  # in initialisation the input is the rail at start
+            self._run.rail_set = True
             self._run.rail_now_z[index] = value
             self._invalidate()
 
     def _set_rail_vz(self, index: int, value: float) -> None:
         self._run.rail_vz[index] = value
         if not self._run.initialised:
+            self._run.rail_set = True
             self._run.rail_now_vz[index] = value
 
     def _invalidate(self) -> None:
@@ -240,6 +238,7 @@ class VehicleFmuCore:
         self._run.state = state
         self._run.time = self._run.start_time
         self._run.initialised = True
+        self._run.rail_from_first_step = not self._run.rail_set
         self._invalidate()
         return None
 
@@ -251,18 +250,35 @@ class VehicleFmuCore:
         run = self._run
         if not run.initialised:
             return self._init_failure or "doStep called before the end of initialisation"
-        tolerance = _TIME_TOLERANCE * max(1.0, abs(run.time))
+        tolerance = TIME_TOLERANCE * max(1.0, abs(run.time))
         if not (math.isfinite(current_time) and abs(current_time - run.time) <= tolerance):
             return (
                 f"doStep at communication point {current_time!r} s but the FMU is at "
                 f"{run.time!r} s (restore a state or step from the FMU's time)"
             )
         assert run.state is not None
+        if run.rail_from_first_step:
+            # No rail input came before fmi2ExitInitializationMode (a host that knows nothing
+            # of the initialisation sweeps): start from the statics on the first rail inputs,
+            # held over the first step, instead of dropping the wheels onto them.
+            if not (np.all(np.isfinite(run.rail_z)) and np.all(np.isfinite(run.rail_vz))):
+                return f"step from t = {current_time!r} s not completed: rail inputs not finite"
+            first = copy.deepcopy(run)
+            first.rail_now_z = run.rail_z.copy()
+            first.rail_now_vz = np.zeros_like(run.rail_vz)
+            first.rail_vz = np.zeros_like(run.rail_vz)
+            try:
+                first.state = static_equilibrium(self.model(), first.rail_now_z)
+            except ValueError as error:
+                return f"step from t = {current_time!r} s not completed: {error}"
+            first.rail_from_first_step = False
+            run = first  # kept only if the step completes (a discard changes nothing)
         try:
             rail = RailMotion(run.rail_now_z, run.rail_now_vz, run.rail_z, run.rail_vz)
             new_state, outputs = step(self.model(), run.state, rail, step_size)
         except VehicleStepError as error:
             return f"step from t = {current_time!r} s over {step_size!r} s not completed: {error}"
+        self._run = run
         run.state = new_state
         run.time = current_time + step_size
         run.rail_now_z = run.rail_z.copy()
