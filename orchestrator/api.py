@@ -83,6 +83,7 @@ def run(
     output_dir: str | Path | None = None,
     progress: bool = False,
     write_mat: bool = True,
+    input_modes: Mapping[str, str] | None = None,
 ) -> Result:
     """Couple FMUs (or slaves) and run them from start_time to stop_time.
 
@@ -91,7 +92,9 @@ def run(
     are fed by the same-named outputs of the other FMUs. `records` are extra 'slave.variable'
     names. With `output_dir`, results.csv / steps.csv are written while the run goes and
     results.mat at the end; the files are complete up to the last accepted step also when
-    the run stops with an error. The slaves are freed at the end.
+    the run stops with an error. `input_modes` ({instance name: mode}) overrides how an
+    FMU's inputs are fed (`settings.INPUT_MODES`; default: from its model description). The
+    slaves are freed at the end.
     """
     slaves = load_slaves(fmus) if isinstance(fmus, Mapping) else list(fmus)
     master = None
@@ -107,7 +110,8 @@ def run(
             else:
                 record_pairs.append((slave_name, var_name))
         master = Master(slaves, connections, step_control, settings, start_time, stop_time,
-                        start_values, record_pairs, output_interval, known_problems=problems)
+                        start_values, record_pairs, output_interval, known_problems=problems,
+                        input_modes=input_modes)
         recorder = Recorder(output_dir, write_mat=write_mat)
         try:
             run_master(master, recorder=recorder, progress=progress)
@@ -143,4 +147,5 @@ def run_case(case: Case, output_dir: str | Path | None = None,
         output_dir=output_dir if output_dir is not None else case.output_dir,
         progress=case.progress if progress is None else progress,
         write_mat=case.write_mat,
+        input_modes=case.input_modes,
     )

@@ -30,6 +30,9 @@ Example (paths are relative to the case file)::
     name = "vehicle"
     path = "vehicle.fmu"
     parameters = { speed = 55.0 }
+    inputs = "step-mean"        # optional override of the input mode the FMU's model
+                                # description implies: "end-of-step", "step-mean",
+                                # "derivatives" (see orchestrator.settings.INPUT_MODES)
 
     [[connection]]              # optional explicit list instead of `interface`
     from = "vehicle.contact[1].force"
@@ -52,7 +55,7 @@ from pathlib import Path
 
 from .connections import Connection
 from .errors import CaseError
-from .settings import CouplingSettings, StepControl, ToleranceRule
+from .settings import INPUT_MODES, CouplingSettings, StepControl, ToleranceRule
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -70,7 +73,7 @@ _COUPLING = {"coupling": (str,), "scheme": (str,), "acceleration": (str,),
              "extrapolation_order": (int,), "input_derivatives": (bool,),
              "interface": (list,), "tolerance": (list,)}
 _TOLERANCE = {"pattern": (str,), "unit": (str,), "atol": _NUMBER, "rtol": _NUMBER}
-_FMU = {"name": (str,), "path": (str,), "parameters": (dict,)}
+_FMU = {"name": (str,), "path": (str,), "parameters": (dict,), "inputs": (str,)}
 _CONNECTION = {"from": (str,), "to": (str,)}
 _OUTPUT = {"directory": (str,), "interval": _NUMBER, "variables": (list,), "mat": (bool,),
            "progress": (bool,)}
@@ -88,6 +91,7 @@ class Case:
     settings: CouplingSettings
     start_time: float = 0.0
     start_values: dict[str, dict[str, object]] = field(default_factory=dict)
+    input_modes: dict[str, str] = field(default_factory=dict)
     connections: list[Connection] | None = None
     interface: tuple[str, ...] = ("*",)
     records: tuple[str, ...] = ()
@@ -174,6 +178,7 @@ def parse_case(data: Mapping, base: Path, name: str = "case") -> Case:
 
     fmus: dict[str, Path] = {}
     start_values: dict[str, dict[str, object]] = {}
+    input_modes: dict[str, str] = {}
     entries = top.get("fmu", [])
     if not entries:
         problems.append("case: no [[fmu]] given (need at least two)")
@@ -194,6 +199,12 @@ def parse_case(data: Mapping, base: Path, name: str = "case") -> Case:
         if not fmu_path.is_file():
             problems.append(f"{where} '{fmu['name']}': FMU file {fmu_path} does not exist")
         fmus[fmu["name"]] = fmu_path
+        if "inputs" in fmu:
+            if fmu["inputs"] in INPUT_MODES:
+                input_modes[fmu["name"]] = fmu["inputs"]
+            else:
+                problems.append(f"{where}.inputs = {fmu['inputs']!r}: must be one of "
+                                f"{', '.join(INPUT_MODES)}")
         parameters = fmu.get("parameters", {})
         bad = [key for key, value in parameters.items()
                if not isinstance(value, (bool, int, float, str))]
@@ -237,6 +248,7 @@ def parse_case(data: Mapping, base: Path, name: str = "case") -> Case:
         step_control=step_control,
         settings=settings,
         start_values={k: v for k, v in start_values.items() if v},
+        input_modes=input_modes,
         connections=connections,
         interface=tuple(interface),
         records=tuple(records),

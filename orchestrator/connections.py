@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 from .errors import CouplingError
-from .settings import CouplingSettings, StepControl, name_matches
+from .settings import INPUT_MODES, CouplingSettings, StepControl, name_matches
 from .slave import Slave, VariableInfo
 
 
@@ -116,6 +116,7 @@ def check_coupling(
     records: Sequence[tuple[str, str]] = (),
     start_values: Mapping[str, Mapping[str, object]] | None = None,
     problems: list[str] | None = None,
+    input_modes: Mapping[str, str] | None = None,
 ) -> None:
     """Check the whole coupled system; raise one CouplingError listing every problem."""
     problems = list(problems or [])
@@ -171,11 +172,24 @@ def check_coupling(
                     problems.append(f"FMU '{slave.name}' needs a constant step, but the "
                                     f"duration {stop_time - start_time:g} s is not a multiple "
                                     f"of the step {step_control.max_step:g} s")
-        if settings.input_derivatives and not caps.can_interpolate_inputs and any(
-            conn.target == slave.name for conn in connections
-        ):
+        has_inputs = any(conn.target == slave.name for conn in connections)
+        override = (input_modes or {}).get(slave.name)
+        if settings.input_derivatives and override is None and not (
+            caps.can_interpolate_inputs
+        ) and has_inputs:
             problems.append(f"FMU '{slave.name}' cannot interpolate inputs "
                             "(canInterpolateInputs=false) but input_derivatives is on")
+        if override == "derivatives" and not caps.can_interpolate_inputs and has_inputs:
+            problems.append(f"FMU '{slave.name}' cannot interpolate inputs "
+                            "(canInterpolateInputs=false) but its inputs = 'derivatives'")
+
+    for slave_name, mode in (input_modes or {}).items():
+        if slave_name not in by_name:
+            problems.append(f"input mode for '{slave_name}': there is no FMU of that name"
+                            f"{_suggest(slave_name, by_name)}")
+        if mode not in INPUT_MODES:
+            problems.append(f"FMU '{slave_name}' inputs = {mode!r}: must be one of "
+                            f"{', '.join(INPUT_MODES)}")
 
     for slave_name, var_name in records:
         _lookup(by_name, slave_name, var_name, "recorded variable", problems)

@@ -9,10 +9,12 @@ from __future__ import annotations
 import functools
 import logging
 import shutil
+import zipfile
 from collections.abc import Mapping, Sequence
 from ctypes import addressof, byref, c_char
 from pathlib import Path
 from typing import Any
+from xml.etree import ElementTree
 
 from fmpy import calloc, extract, free, read_model_description
 from fmpy.fmi1 import FMICallException, printLogMessage
@@ -26,6 +28,7 @@ from fmpy.fmi2 import (
 )
 
 from .errors import CouplingError, FmuCallError
+from .settings import INPUT_MODES
 from .slave import Capabilities, VariableInfo
 
 _STATUS_LEVEL = [logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL,
@@ -74,6 +77,41 @@ def _make_callbacks() -> fmi2CallbackFunctions:
     return callbacks
 
 
+ANNOTATION_TOOL = "railcosim"
+"""Name of the VendorAnnotations tool under which an FMU declares how it uses its inputs:
+``<Tool name="railcosim"><Inputs convention="end-of-step"/></Tool>`` (a value of
+`settings.INPUT_MODES`). FMI 2.0 itself cannot say that an FMU interpolates from the value of
+the previous step, so an FMU that does must declare it; one that declares nothing is read as a
+standard FMU (see `slave.input_mode_for`)."""
+
+# Transitional: FMUs built by railcosim.fmubuild before it wrote the annotation follow the
+# end-of-step convention and are recognised by the author the project's scripts declare.
+_END_OF_STEP_AUTHORS = ("railcosim", "railcosim tests")
+
+
+def declared_input_convention(path: str | Path, model_description) -> str | None:
+    """The input convention the FMU at `path` declares (vendor annotation), or None.
+
+    fmpy does not parse VendorAnnotations, so this reads that one element of the zipped
+    modelDescription.xml. An unknown convention is an error naming the allowed ones.
+    """
+    with zipfile.ZipFile(path) as archive:
+        root = ElementTree.fromstring(archive.read("modelDescription.xml"))
+    for tool in root.iterfind("VendorAnnotations/Tool"):
+        if tool.get("name") != ANNOTATION_TOOL:
+            continue
+        inputs = tool.find("Inputs")
+        convention = inputs.get("convention") if inputs is not None else None
+        if convention not in INPUT_MODES:
+            raise CouplingError([f"FMU {path}: vendor annotation {ANNOTATION_TOOL} Inputs "
+                                 f"convention = {convention!r}: must be one of "
+                                 f"{', '.join(INPUT_MODES)}"])
+        return convention
+    if model_description.author in _END_OF_STEP_AUTHORS:
+        return "end-of-step"
+    return None
+
+
 def _variable_info(variable) -> VariableInfo:
     declared = variable.declaredType
     unit = variable.unit or (declared.unit if declared is not None else None)
@@ -97,7 +135,8 @@ class FmuSlave:
     removed again by `free()`.
     """
 
-    def __init__(self, path: Path, name: str, model_description, unzip_dir: Path):
+    def __init__(self, path: Path, name: str, model_description, unzip_dir: Path,
+                 input_convention: str | None = None):
         self.path = path
         self.name = name
         self.model_description = model_description
@@ -107,6 +146,7 @@ class FmuSlave:
             can_get_and_set_state=bool(cs.canGetAndSetFMUstate),
             can_handle_variable_step=bool(cs.canHandleVariableCommunicationStepSize),
             can_interpolate_inputs=bool(cs.canInterpolateInputs),
+            input_convention=input_convention,
         )
         self.variables: Mapping[str, VariableInfo] = {
             v.name: _variable_info(v) for v in model_description.modelVariables
@@ -139,9 +179,10 @@ class FmuSlave:
             problems.append(f"FMU '{name}' ({path}): not a co-simulation FMU")
         if problems:
             raise CouplingError(problems)
+        convention = declared_input_convention(path, md)
         unzip_dir = Path(extract(str(path)))
         try:
-            return cls(path, name, md, unzip_dir)
+            return cls(path, name, md, unzip_dir, convention)
         except Exception:
             shutil.rmtree(unzip_dir, ignore_errors=True)
             raise

@@ -17,9 +17,13 @@ One communication step [t, t + h] of the iterative master:
 Which variables are iterated (the tear set): with Jacobi all connected outputs, since every
 slave steps with the iterate; with Gauss-Seidel only the outputs that feed a slave stepped
 earlier in the order (for two slaves A, B: the inputs of A), since every later slave reads
-fresh outputs. Inputs are set to end-of-step values: a slave that needs the input's course
-over the step interpolates between the value it received for the previous step (the value
-at t) and the new one, or gets a ramp from fmi2SetRealInputDerivatives (input_derivatives).
+fresh outputs. How the inputs are fed is chosen per slave (`slave.input_mode_for`): the
+value at t + h to a slave that interpolates between it and the value it received for the
+previous step ('end-of-step'); the step mean (u(t) + u(t + h)) / 2 to a slave that holds
+its inputs over the step ('step-mean'; the value at t + h is set again after doStep, so
+that outputs with direct feedthrough refer to t + h); or the value at t and the slope
+through fmi2SetRealInputDerivatives ('derivatives'). u(t) is the accepted value at t and
+u(t + h) the iterate or the fresh output.
 
 Time is a `fractions.Fraction` sum of exact step sizes (no drift); the end time and output
 times are hit exactly by clipping the step.
@@ -42,7 +46,7 @@ from .acceleration import extrapolate, make_accelerator
 from .connections import Connection, check_coupling
 from .errors import FmuCallError, StepSizeTooSmallError
 from .settings import CouplingSettings, StepControl
-from .slave import Slave
+from .slave import Slave, input_mode_for
 
 log = logging.getLogger("orchestrator")
 
@@ -129,6 +133,9 @@ class Master:
         clipped to land on those times exactly (no interpolation).
     known_problems:
         Problems found before (e.g. by `connect_by_name`), reported with the others.
+    input_modes:
+        {slave: mode} overriding the input mode a slave's model description implies
+        (`settings.INPUT_MODES`, chosen by `slave.input_mode_for`).
     """
 
     def __init__(
@@ -143,6 +150,7 @@ class Master:
         records: Sequence[tuple[str, str]] = (),
         output_interval: float | None = None,
         known_problems: Sequence[str] = (),
+        input_modes: Mapping[str, str] | None = None,
     ):
         self.settings = settings or CouplingSettings()
         self.step_control = step_control
@@ -158,8 +166,13 @@ class Master:
                 f"FMU '{slave.name}' needs a constant step, but the output interval "
                 f"{output_interval:g} s is not a multiple of the step {step_control.max_step:g} s"
                 for slave in slaves if not slave.capabilities.can_handle_variable_step)
+        self.input_overrides = dict(input_modes or {})
         check_coupling(self.slaves, self.connections, self.settings, step_control, start_time,
-                       stop_time, records, self.start_values, problems)
+                       stop_time, records, self.start_values, problems, self.input_overrides)
+        self.input_modes = {
+            slave.name: input_mode_for(slave.capabilities, self.input_overrides.get(slave.name),
+                                       self.settings.input_derivatives)
+            for slave in self.slaves}
         if self.settings.coupling == "explicit":
             warnings.warn(
                 "explicit coupling: the interface is not iterated and steps are never "
@@ -174,6 +187,7 @@ class Master:
         self._shrink = exact(step_control.shrink_factor)
         self._growth = exact(step_control.growth_factor)
         self._build_index(records)
+        self._modes = [self.input_modes[slave.name] for slave in self.slaves]
         self.accelerator = make_accelerator(self.settings.acceleration,
                                             self.settings.initial_relaxation,
                                             self.settings.reuse_steps)
@@ -219,13 +233,15 @@ class Master:
             vrs = [slave.variables[self._sources[k][1]].value_reference for k in ks]
             self._outputs.append((vrs, np.array(ks, dtype=int)))
         self._tear = np.flatnonzero(tear)
-        self._atol = np.empty(len(self._tear))
-        self._rtol = np.empty(len(self._tear))
-        for i, k in enumerate(self._tear):
-            slave_name, var_name = self._sources[k]
+        # the coupling tolerance of every connected output; the iteration uses the tear ones
+        self._source_atol = np.empty(len(self._sources))
+        self._source_rtol = np.empty(len(self._sources))
+        for k, (slave_name, var_name) in enumerate(self._sources):
             var = self._slave_by_name[slave_name].variables[var_name]
             rule = self.settings.tolerance_for(f"{slave_name}.{var_name}", var_name, var.unit)
-            self._atol[i], self._rtol[i] = rule.atol, rule.rtol
+            self._source_atol[k], self._source_rtol[k] = rule.atol, rule.rtol
+        self._atol = self._source_atol[self._tear]
+        self._rtol = self._source_rtol[self._tear]
         grouped: dict[str, list[tuple[str, int]]] = {}
         for slave_name, var_name in records:
             vr = self._slave_by_name[slave_name].variables[var_name].value_reference
@@ -271,7 +287,11 @@ class Master:
                 if out_vrs:
                     values[ks] = slave.get_real(out_vrs)
             values = self._read_outputs()
-            if np.array_equal(values, before):  # a whole sweep changed nothing
+            # settled when a whole sweep changes no value by more than its coupling
+            # tolerance: iterated values may keep flipping in the last bits
+            change = np.abs(values - before)
+            if np.all(change <= self._source_atol + self._source_rtol * np.maximum(
+                    np.abs(values), np.abs(before))):
                 break
         else:
             log.warning("initial interface values did not settle in %d sweeps", max_sweeps)
@@ -302,20 +322,26 @@ class Master:
         Returns (values, '') or (None, name of the slave that returned fmi2Discard).
         """
         fresh = guess.copy()
-        derivatives = self.settings.input_derivatives
         for j, slave in enumerate(self.slaves):
             vrs, idx, reads_guess = self._inputs[j]
+            mode = self._modes[j]
             if vrs:
                 values = np.where(reads_guess, guess[idx], fresh[idx])
-                if derivatives:
+                if mode == "end-of-step":
+                    slave.set_real(vrs, values.tolist())
+                elif mode == "step-mean":
+                    # held over the step: the mean of the linear course integrates it to
+                    # O(h^3) per step (the end value would lag by h/2, first order)
+                    slave.set_real(vrs, (0.5 * (self.values[idx] + values)).tolist())
+                else:
                     start = self.values[idx]
                     slave.set_real(vrs, start.tolist())
                     slave.set_real_input_derivatives(vrs, [1] * len(vrs),
                                                      ((values - start) / h).tolist())
-                else:
-                    slave.set_real(vrs, values.tolist())
             if not slave.do_step(t, h):
                 return None, slave.name
+            if vrs and mode == "step-mean":
+                slave.set_real(vrs, values.tolist())  # outputs at t + h see the inputs there
             out_vrs, ks = self._outputs[j]
             if out_vrs:
                 fresh[ks] = slave.get_real(out_vrs)

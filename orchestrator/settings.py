@@ -15,6 +15,16 @@ from functools import lru_cache
 SCHEMES = ("gauss-seidel", "jacobi")
 COUPLINGS = ("iterative", "explicit")
 ACCELERATIONS = ("iqn-ils", "aitken", "constant")
+INPUT_MODES = ("end-of-step", "step-mean", "derivatives")
+"""How the master feeds an FMU's inputs over a step [t, t + h] (see `input_mode_for`):
+
+- 'end-of-step': the value at t + h; for FMUs that keep the value at t in their state and
+  interpolate between the two within the step (the railcosim convention);
+- 'step-mean': (u(t) + u(t + h)) / 2, held by the FMU over the step, then the value at t + h
+  is set again before the outputs are read; for standard FMUs that hold their inputs;
+- 'derivatives': the value at t and the slope (u(t + h) - u(t)) / h through
+  fmi2SetRealInputDerivatives; for FMUs that declare canInterpolateInputs.
+"""
 
 
 def _positive(owner: str, name: str, value: float, allow_none: bool = False) -> None:

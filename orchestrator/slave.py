@@ -37,6 +37,25 @@ class Capabilities:
     can_get_and_set_state: bool = False
     can_handle_variable_step: bool = False
     can_interpolate_inputs: bool = False
+    input_convention: str | None = None
+    """How the FMU uses the inputs over a step, as its model description declares it
+    (vendor annotation, see `orchestrator.fmu`): one of `settings.INPUT_MODES`, or None if
+    it declares nothing, as standard FMUs do."""
+
+
+def input_mode_for(capabilities: Capabilities, override: str | None = None,
+                   input_derivatives: bool = False) -> str:
+    """The input mode of a slave (`settings.INPUT_MODES`): the case's override, else
+    'derivatives' if `input_derivatives` is on, else what the FMU declares, else the FMI 2.0
+    default reading: an FMU that can interpolate its inputs gets derivatives, any other
+    FMU holds its inputs over the step and gets the step mean."""
+    if override is not None:
+        return override
+    if input_derivatives:
+        return "derivatives"
+    if capabilities.input_convention is not None:
+        return capabilities.input_convention
+    return "derivatives" if capabilities.can_interpolate_inputs else "step-mean"
 
 
 @runtime_checkable

@@ -17,7 +17,10 @@ from typing import Any
 
 from orchestrator.slave import Capabilities, VariableInfo
 
-FULL = Capabilities(can_get_and_set_state=True, can_handle_variable_step=True)
+# The fakes take their inputs as end-of-step values (the tests' hand computations do), and
+# declare it as an FMU would in its model description.
+FULL = Capabilities(can_get_and_set_state=True, can_handle_variable_step=True,
+                    input_convention="end-of-step")
 
 
 class FakeSlave:
