@@ -1,4 +1,4 @@
-"""Compile the C wheelset FMU: gcc, fmpy's FMI 2.0 headers, zip as binaries/linux64/<id>.so.
+"""Compile the C test FMUs: gcc, fmpy's FMI 2.0 headers, zip as binaries/linux64/<id>.so.
 
 A fresh GUID per build goes both into modelDescription.xml and (as -DMODEL_GUID) into the
 binary, which refuses to instantiate with any other GUID.
@@ -7,6 +7,7 @@ binary, which refuses to instantiate with any other GUID.
 from __future__ import annotations
 
 import platform
+import re
 import shutil
 import subprocess
 import sys
@@ -33,32 +34,66 @@ def fmi2_header_dir() -> Path:
     return folder
 
 
-def build_c_vehicle_fmu(out_dir: Path | str, compiler: str = "gcc") -> Path:
-    """Build ``c_wheelset.fmu`` into ``out_dir`` and return its path."""
+def build_c_fmu(source: Path, template: Path, model_identifier: str, out_dir: Path | str,
+                substitutions: dict[str, str] | None = None, defines: tuple[str, ...] = (),
+                compiler: str = "gcc") -> Path:
+    """Compile `source` (with -D`defines`) and zip it with the description made from
+    `template` (@GUID@, @MODEL_IDENTIFIER@ and `substitutions` replaced) into
+    ``out_dir/<model_identifier>.fmu``; return its path."""
     if not (sys.platform.startswith("linux") and platform.machine() in ("x86_64", "AMD64")):
         raise CFmuBuildError(f"the build knows only linux64, not {sys.platform} "
                              f"{platform.machine()}")
     if shutil.which(compiler) is None:
         raise CFmuBuildError(f"C compiler {compiler!r} not found")
     out_dir = Path(out_dir)
-    staging = out_dir / "c_wheelset_fmu"
+    staging = out_dir / f"{model_identifier}_fmu"
     binaries = staging / "binaries" / "linux64"
     binaries.mkdir(parents=True, exist_ok=True)
     guid = "{" + str(uuid.uuid4()) + "}"
-    library = binaries / f"{MODEL_IDENTIFIER}.so"
+    library = binaries / f"{model_identifier}.so"
     command = [compiler, "-std=c99", "-O2", "-Wall", "-Wextra", "-Werror", "-fPIC", "-shared",
-               "-fvisibility=hidden", f"-I{fmi2_header_dir()}", f'-DMODEL_GUID="{guid}"',
-               str(SOURCE_DIR / "wheelset.c"), "-o", str(library), "-lm"]
+               "-fvisibility=hidden", f"-I{fmi2_header_dir()}", f"-I{SOURCE_DIR}",
+               f'-DMODEL_GUID="{guid}"',
+               *(f"-D{d}" for d in defines), str(source), "-o", str(library), "-lm"]
     done = subprocess.run(command, capture_output=True, text=True)
     if done.returncode != 0:
         raise CFmuBuildError(f"{' '.join(command)} failed:\n{done.stderr}")
-    template = (SOURCE_DIR / "modelDescription.xml.in").read_text(encoding="utf-8")
-    description = template.replace("@GUID@", guid).replace("@MODEL_IDENTIFIER@",
-                                                            MODEL_IDENTIFIER)
+    description = template.read_text(encoding="utf-8")
+    for key, value in {"GUID": guid, "MODEL_IDENTIFIER": model_identifier,
+                       **(substitutions or {})}.items():
+        description = description.replace(f"@{key}@", value)
+    left = sorted(set(re.findall(r"@([A-Z_]+)@", description)))
+    if left:
+        raise CFmuBuildError(f"{template}: placeholders left unsubstituted: {left}")
     (staging / "modelDescription.xml").write_text(description, encoding="utf-8")
-    fmu = out_dir / FMU_NAME
+    fmu = out_dir / f"{model_identifier}.fmu"
     with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as archive:
         for path in sorted(staging.rglob("*")):
             if path.is_file():
                 archive.write(path, path.relative_to(staging).as_posix())
     return fmu
+
+
+# The project's input convention, declared as the orchestrator reads it (orchestrator.fmu).
+END_OF_STEP_ANNOTATION = """  <VendorAnnotations>
+    <Tool name="railcosim"><Inputs convention="end-of-step"/></Tool>
+  </VendorAnnotations>
+"""
+
+
+def build_c_vehicle_fmu(out_dir: Path | str, compiler: str = "gcc",
+                        hold_inputs: bool = False) -> Path:
+    """Build ``c_wheelset.fmu`` (end-of-step inputs, interpolated within the step, declared
+    by a vendor annotation) or, with `hold_inputs`, ``c_wheelset_hold.fmu`` (inputs held over
+    the step, nothing declared: a standard FMI 2.0 FMU) into ``out_dir``; return its path."""
+    if hold_inputs:
+        substitutions = {"INPUTS": "inputs held constant over the step",
+                         "VENDOR_ANNOTATIONS": "", "FEEDTHROUGH": "12"}
+    else:
+        substitutions = {"INPUTS": "inputs are the values at the end of the coming step, "
+                                   "cubic Hermite from those of the previous step within it",
+                         "VENDOR_ANNOTATIONS": END_OF_STEP_ANNOTATION, "FEEDTHROUGH": ""}
+    return build_c_fmu(SOURCE_DIR / "wheelset.c", SOURCE_DIR / "modelDescription.xml.in",
+                       f"{MODEL_IDENTIFIER}_hold" if hold_inputs else MODEL_IDENTIFIER,
+                       out_dir, substitutions, ("HOLD_INPUTS",) if hold_inputs else (),
+                       compiler)

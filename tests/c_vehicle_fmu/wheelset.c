@@ -31,6 +31,11 @@
  * squared frequency of the undamped system) plus the damping rates. A fixed substep count per
  * step makes the step a smooth function of its inputs, as an iterating master needs.
  *
+ * Held-input variant (compiled with -DHOLD_INPUTS, issue 12): the FMU behaves like most FMI
+ * 2.0 FMUs instead. The rail inputs are held constant over the step at the value they were
+ * given, and the outputs refer to the state and the inputs as last set (the contact force has
+ * direct feedthrough from contact[1].rail_z); no value of a previous step is used.
+ *
  * A step that cannot be done (wrong communication point, non-finite inputs, blow-up) returns
  * fmi2Discard and leaves the state at the start of the step. fmi2Get/Set/FreeFMUstate copy
  * the whole state, so one saved state can be restored any number of times.
@@ -74,7 +79,6 @@ enum {
 
 enum { WHEEL_Z, WHEEL_VZ, SPRUNG_Z, SPRUNG_VZ, STATE_SIZE };
 
-enum Mode { MODE_INSTANTIATED, MODE_INITIALISATION, MODE_STEPPING, MODE_TERMINATED };
 
 #define SUBSTEP_RATIO 0.1          /* bound on h * omega_bound for the RK4 substep h (-) */
 #define STIFFNESS_LOAD_FACTOR 4.0  /* load multiple for the Hertz tangent in the bound (-) */
@@ -93,13 +97,6 @@ typedef struct {
     int mode;
 } Snapshot;
 
-typedef struct {
-    Snapshot now;
-    fmi2CallbackFunctions functions;
-    char instance_name[128];
-    fmi2Boolean logging_on;
-} Component;
-
 static const double DEFAULT_PARAMETER[PARAMETER_COUNT] = {
     0.0,       /* speed, m/s */
     0.0,       /* first_wheel_position, m */
@@ -111,6 +108,8 @@ static const double DEFAULT_PARAMETER[PARAMETER_COUNT] = {
     9.88e10,   /* hertz_constant (Hertz theory, 1.1 m wheel on a UIC60 head), N/m^1.5 */
     9.81,      /* gravity, m/s^2 */
 };
+
+#include "fmi2_common.h"
 
 /* ------------------------------------------------------------------------------ physics */
 
@@ -151,12 +150,23 @@ static double max_substep(const double *p) {
     return SUBSTEP_RATIO / (sqrt(omega_squared) + c / mu + c / ms);
 }
 
+#ifndef HOLD_INPUTS
 /* Rail position at the fraction s of a step of length H (cubic Hermite). */
 static double rail_at(const Snapshot *m, double H, double s) {
     double z0 = m->rail_z_now, z1 = m->rail_z_end;
     double d0 = m->rail_vz_now * H, d1 = m->rail_vz_end * H;
     double c2 = 3.0 * (z1 - z0) - 2.0 * d0 - d1, c3 = 2.0 * (z0 - z1) + d0 + d1;
     return z0 + s * (d0 + s * (c2 + s * c3));
+}
+#endif
+
+/* The rail under the wheel at the current time, as the outputs see it. */
+static double rail_now(const Snapshot *m) {
+#ifdef HOLD_INPUTS
+    return m->rail_z_end; /* the input as last set */
+#else
+    return m->rail_z_now;
+#endif
 }
 
 /* Integrate the step [time, time + H] into y_end; 0 on success, else a reason code. */
@@ -175,9 +185,13 @@ static int integrate(const Snapshot *m, double H, double *y_end, long *substeps_
     for (k = 0; k < n; ++k) {
         /* stage times from the integer substep counter, as fractions of the step */
         double h = H / (double)n;
+#ifdef HOLD_INPUTS
+        double r0 = m->rail_z_end, r_mid = m->rail_z_end, r1 = m->rail_z_end;
+#else
         double r0 = k == 0 ? m->rail_z_now : rail_at(m, H, (double)k / (double)n);
         double r_mid = rail_at(m, H, (k + 0.5) / (double)n);
         double r1 = k + 1 == n ? m->rail_z_end : rail_at(m, H, (double)(k + 1) / (double)n);
+#endif
         derivatives(p, y, r0, k1);
         for (i = 0; i < STATE_SIZE; ++i) stage[i] = y[i] + 0.5 * h * k1[i];
         derivatives(p, stage, r_mid, k2);
@@ -217,89 +231,7 @@ static const char *parameter_problem(const double *p) {
     return NULL;
 }
 
-/* ---------------------------------------------------------------------- FMI plumbing */
-
-/* The logger is variadic: the calls below pass printf arguments straight to it. */
-#define LOG(c, status, category, ...)                                                      \
-    do {                                                                                   \
-        if ((c)->functions.logger != NULL && ((c)->logging_on || (status) != fmi2OK))      \
-            (c)->functions.logger((c)->functions.componentEnvironment, (c)->instance_name, \
-                                  (status), (category), __VA_ARGS__);                      \
-    } while (0)
-
-static int bad_component(fmi2Component c) { return c == NULL; }
-
-const char *fmi2GetTypesPlatform(void) { return fmi2TypesPlatform; }
-
-const char *fmi2GetVersion(void) { return fmi2Version; }
-
-fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean loggingOn, size_t nCategories,
-                               const fmi2String categories[]) {
-    (void)nCategories;
-    (void)categories;
-    if (bad_component(c)) return fmi2Error;
-    ((Component *)c)->logging_on = loggingOn;
-    return fmi2OK;
-}
-
-fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2String fmuGUID,
-                              fmi2String fmuResourceLocation,
-                              const fmi2CallbackFunctions *functions, fmi2Boolean visible,
-                              fmi2Boolean loggingOn) {
-    Component *c;
-    (void)fmuResourceLocation;
-    (void)visible;
-    if (functions == NULL || functions->allocateMemory == NULL ||
-        functions->freeMemory == NULL)
-        return NULL;
-    if (fmuType != fmi2CoSimulation) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
-                              "logStatusError", "only co-simulation is supported");
-        return NULL;
-    }
-    if (fmuGUID == NULL || strcmp(fmuGUID, MODEL_GUID) != 0) {
-        if (functions->logger)
-            functions->logger(functions->componentEnvironment, instanceName, fmi2Error,
-                              "logStatusError", "GUID %s does not match the binary's %s",
-                              fmuGUID ? fmuGUID : "(null)", MODEL_GUID);
-        return NULL;
-    }
-    c = (Component *)functions->allocateMemory(1, sizeof(Component));
-    if (c == NULL) return NULL;
-    memset(c, 0, sizeof *c);
-    c->functions = *functions;
-    c->logging_on = loggingOn;
-    strncpy(c->instance_name, instanceName ? instanceName : "", sizeof c->instance_name - 1);
-    memcpy(c->now.parameter, DEFAULT_PARAMETER, sizeof DEFAULT_PARAMETER);
-    c->now.mode = MODE_INSTANTIATED;
-    return c;
-}
-
-void fmi2FreeInstance(fmi2Component c) {
-    if (bad_component(c)) return;
-    ((Component *)c)->functions.freeMemory(c);
-}
-
-fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
-                               fmi2Real tolerance, fmi2Real startTime,
-                               fmi2Boolean stopTimeDefined, fmi2Real stopTime) {
-    Component *m = (Component *)c;
-    (void)toleranceDefined;
-    (void)tolerance;
-    (void)stopTimeDefined;
-    (void)stopTime;
-    if (bad_component(c)) return fmi2Error;
-    m->now.start_time = startTime;
-    m->now.time = startTime;
-    return fmi2OK;
-}
-
-fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
-    if (bad_component(c)) return fmi2Error;
-    ((Component *)c)->now.mode = MODE_INITIALISATION;
-    return fmi2OK;
-}
+/* ------------------------------------------------------------ the model's FMI calls */
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     Component *m = (Component *)c;
@@ -319,21 +251,6 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
     return fmi2OK;
 }
 
-fmi2Status fmi2Terminate(fmi2Component c) {
-    if (bad_component(c)) return fmi2Error;
-    ((Component *)c)->now.mode = MODE_TERMINATED;
-    return fmi2OK;
-}
-
-fmi2Status fmi2Reset(fmi2Component c) {
-    Component *m = (Component *)c;
-    if (bad_component(c)) return fmi2Error;
-    memset(&m->now, 0, sizeof m->now);
-    memcpy(m->now.parameter, DEFAULT_PARAMETER, sizeof DEFAULT_PARAMETER);
-    m->now.mode = MODE_INSTANTIATED;
-    return fmi2OK;
-}
-
 static double get_variable(const Snapshot *m, fmi2ValueReference vr) {
     double y[STATE_SIZE];
     if (vr < PARAMETER_COUNT) return m->parameter[vr];
@@ -349,8 +266,8 @@ static double get_variable(const Snapshot *m, fmi2ValueReference vr) {
     }
     current_state(m, y);
     switch (vr) {
-    case VR_CONTACT_FORCE: return hertz_force(m->parameter, y[WHEEL_Z] - m->rail_z_now);
-    case VR_CONTACT_COMPRESSION: return y[WHEEL_Z] - m->rail_z_now;
+    case VR_CONTACT_FORCE: return hertz_force(m->parameter, y[WHEEL_Z] - rail_now(m));
+    case VR_CONTACT_COMPRESSION: return y[WHEEL_Z] - rail_now(m);
     case VR_WHEEL_Z: return y[WHEEL_Z];
     case VR_WHEEL_VZ: return y[WHEEL_VZ];
     case VR_SPRUNG_Z: return y[SPRUNG_Z];
@@ -401,138 +318,6 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     return fmi2OK;
 }
 
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[]) {
-    (void)vr;
-    (void)value;
-    return bad_component(c) || nvr > 0 ? fmi2Error : fmi2OK;
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    return bad_component(c) || nvr > 0 ? fmi2Error : fmi2OK;
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    return bad_component(c) || nvr > 0 ? fmi2Error : fmi2OK;
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[]) {
-    (void)vr;
-    (void)value;
-    return bad_component(c) || nvr > 0 ? fmi2Error : fmi2OK;
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
-    (void)vr;
-    (void)value;
-    return bad_component(c) || nvr > 0 ? fmi2Error : fmi2OK;
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    (void)vr;
-    (void)value;
-    return bad_component(c) || nvr > 0 ? fmi2Error : fmi2OK;
-}
-
-fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    Component *m = (Component *)c;
-    if (bad_component(c) || FMUstate == NULL) return fmi2Error;
-    if (*FMUstate == NULL) {
-        *FMUstate = m->functions.allocateMemory(1, sizeof(Snapshot));
-        if (*FMUstate == NULL) {
-            LOG(m, fmi2Error, "logStatusError", "fmi2GetFMUstate: out of memory");
-            return fmi2Error;
-        }
-    }
-    memcpy(*FMUstate, &m->now, sizeof(Snapshot));
-    return fmi2OK;
-}
-
-fmi2Status fmi2SetFMUstate(fmi2Component c, fmi2FMUstate FMUstate) {
-    if (bad_component(c) || FMUstate == NULL) return fmi2Error;
-    memcpy(&((Component *)c)->now, FMUstate, sizeof(Snapshot));
-    return fmi2OK;
-}
-
-fmi2Status fmi2FreeFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
-    if (bad_component(c) || FMUstate == NULL) return fmi2Error;
-    if (*FMUstate != NULL) ((Component *)c)->functions.freeMemory(*FMUstate);
-    *FMUstate = NULL;
-    return fmi2OK;
-}
-
-fmi2Status fmi2SerializedFMUstateSize(fmi2Component c, fmi2FMUstate FMUstate, size_t *size) {
-    (void)FMUstate;
-    (void)size;
-    if (!bad_component(c)) LOG((Component *)c, fmi2Error, "logStatusError",
-                               "canSerializeFMUstate is false");
-    return fmi2Error;
-}
-
-fmi2Status fmi2SerializeFMUstate(fmi2Component c, fmi2FMUstate FMUstate, fmi2Byte data[],
-                                 size_t size) {
-    (void)FMUstate;
-    (void)data;
-    (void)size;
-    return fmi2SerializedFMUstateSize(c, NULL, NULL);
-}
-
-fmi2Status fmi2DeSerializeFMUstate(fmi2Component c, const fmi2Byte data[], size_t size,
-                                   fmi2FMUstate *FMUstate) {
-    (void)data;
-    (void)size;
-    (void)FMUstate;
-    return fmi2SerializedFMUstateSize(c, NULL, NULL);
-}
-
-fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReference vUnknown[],
-                                        size_t nUnknown, const fmi2ValueReference vKnown[],
-                                        size_t nKnown, const fmi2Real dvKnown[],
-                                        fmi2Real dvUnknown[]) {
-    (void)vUnknown;
-    (void)nUnknown;
-    (void)vKnown;
-    (void)nKnown;
-    (void)dvKnown;
-    (void)dvUnknown;
-    if (!bad_component(c)) LOG((Component *)c, fmi2Error, "logStatusError",
-                               "providesDirectionalDerivative is false");
-    return fmi2Error;
-}
-
-fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                       size_t nvr, const fmi2Integer order[],
-                                       const fmi2Real value[]) {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    if (!bad_component(c)) LOG((Component *)c, fmi2Error, "logStatusError",
-                               "canInterpolateInputs is false");
-    return fmi2Error;
-}
-
-fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
-                                        size_t nvr, const fmi2Integer order[],
-                                        fmi2Real value[]) {
-    (void)vr;
-    (void)nvr;
-    (void)order;
-    (void)value;
-    if (!bad_component(c)) LOG((Component *)c, fmi2Error, "logStatusError",
-                               "maxOutputDerivativeOrder is 0");
-    return fmi2Error;
-}
-
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     Component *m = (Component *)c;
@@ -577,41 +362,4 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     s->rail_vz_now = s->rail_vz_end;
     LOG(m, fmi2OK, "logAll", "step to t = %.9g s in %ld substeps", s->time, substeps);
     return fmi2OK;
-}
-
-fmi2Status fmi2CancelStep(fmi2Component c) {
-    return bad_component(c) ? fmi2Error : fmi2OK;
-}
-
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    (void)s;
-    (void)value;
-    (void)c;
-    return fmi2Discard; /* no asynchronous steps: nothing to report */
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    if (bad_component(c) || s != fmi2LastSuccessfulTime) return fmi2Discard;
-    *value = ((Component *)c)->now.time;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    if (bad_component(c) || s != fmi2Terminated) return fmi2Discard;
-    *value = fmi2False; /* a discarded step never ends the simulation of this FMU */
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)c;
-    (void)s;
-    (void)value;
-    return fmi2Discard;
 }
