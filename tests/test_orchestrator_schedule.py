@@ -346,3 +346,36 @@ def test_connect_by_name_builds_the_mirror_connections():
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # iterative coupling does not warn
         Master([a, b], connections, StepControl(0.1), CouplingSettings(), 0.0, 1.0)
+
+
+class _Wobbling(FakeSlave):
+    """A fake whose output changes by up to `wobble` (relative) with every read: outputs
+    settled to the last bits (wobble 1 ulp) or not settled at all (wobble 1e-3)."""
+
+    def __init__(self, *args, wobble: float, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.wobble, self.reads = wobble, 0
+
+    def _output(self, name: str) -> float:
+        self.reads += 1
+        return (1.0 + super()._output(name)) * (1.0 + self.wobble * np.sin(1.3 * self.reads))
+
+
+@pytest.mark.parametrize(("wobble", "warns"), [(2.2e-16, False), (1e-3, True)])
+def test_initial_sweeps_settle_at_the_coupling_tolerance(wobble, warns, caplog):
+    # issue 20: values that flip in the last bits (here by one ulp) are settled; the sweeps
+    # compare with the coupling tolerances (default rtol 1e-6), not for exact equality
+    log: list = []
+    a, b = fake_pair(log)
+    # b's output does not depend on its input, so the values settle in one sweep but for
+    # the wobble
+    wobbling = _Wobbling("b", ["y"], ["u"], log, gain=-1.0, drift=1.0, wobble=wobble)
+    master = Master([a, wobbling], LOOP, StepControl(0.1), CouplingSettings(), 0.0, 1.0)
+    caplog.set_level("WARNING", logger="orchestrator")
+    master.initialize(max_sweeps=10)
+    warned = "did not settle in 10 sweeps" in caplog.text
+    assert warned == warns
+    a_sets = len([c for s, c, _ in log if s == "a" and c == "set_real"])
+    # a sweep sets a's input once: settled after the second sweep (the first one moves the
+    # values from the start values), or all 10 sweeps when the values never settle
+    assert a_sets == (10 if warns else 2)
