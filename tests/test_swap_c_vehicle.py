@@ -244,12 +244,14 @@ def test_wrong_communication_point_is_discarded_and_changes_nothing(
 
 # ------------------------------------------------------- the swap onto the project's track
 def _couple(vehicle_fmu: Path, track_fmu: Path, cache_dir: Path, speed: float,
-            stop_time: float, settings: CouplingSettings | None = None):
+            stop_time: float, settings: CouplingSettings | None = None, step: float = 1e-4,
+            input_modes: dict[str, str] | None = None):
     return run(
         {"vehicle": vehicle_fmu, "track": track_fmu},
         stop_time=stop_time,
-        step_control=StepControl(max_step=1e-4),
+        step_control=StepControl(max_step=step),
         settings=settings,
+        input_modes=input_modes,
         start_values={
             "vehicle": {"speed": speed, "first_wheel_position": START_X,
                         "hertz_constant": X2000_HERTZ_CONSTANT},
