@@ -210,7 +210,8 @@ def _check(figures: dict) -> None:
     for key in (*STEPS, REFERENCE_STEP, "end-of-step"):
         assert figures[key]["converged"] and figures[key]["rejections"] == 0
     assert figures["dynamic"] > 0.02 * WHEEL_LOAD  # a dynamic run (measured 3-7 % of it)
-    # issue 12's targets at 1e-4 s (measured: mean 2e-6 and 5e-5, RMS 4e-4 and 8e-4)
+    # issue 12's targets at 1e-4 s (measured, vehicle / track swapped: mean 3e-5 / 1e-7,
+    # RMS 4.9e-4 / 4.4e-4)
     assert figures[1e-4]["mean"] < 0.005
     assert figures[1e-4]["rms"] < 0.03
     # second order: the mean of the linear course of the input integrates it to O(h^3) per
