@@ -79,6 +79,9 @@ class CVehicle:
 
     def step(self, rail_z_end: float, rail_vz_end: float, h: float) -> bool:
         self.set_rail(rail_z_end, rail_vz_end)
+        return self.step_from_set_inputs(h)
+
+    def step_from_set_inputs(self, h: float) -> bool:
         ok = self.slave.do_step(self.time, h)
         if ok:
             self.time += h

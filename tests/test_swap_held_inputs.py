@@ -46,21 +46,56 @@ GRID = 1e-4  # s: every run is compared at the communication points of the coars
 
 @pytest.fixture(scope="module")
 def held_c_fmus(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
-    """The held-input C FMUs: {"vehicle": c_wheelset_hold.fmu, "track": c_rail_support.fmu}."""
+    """The held-input C FMUs: {"vehicle": c_wheelset_hold.fmu, "track": c_rail_support.fmu,
+    "ramp": c_wheelset_ramp.fmu (input derivatives, canInterpolateInputs = true)}."""
     out = tmp_path_factory.mktemp("held_c_fmus")
-    return {"vehicle": build_c_vehicle_fmu(out, hold_inputs=True),
-            "track": build_c_track_fmu(out)}
+    return {"vehicle": build_c_vehicle_fmu(out, variant="hold"),
+            "track": build_c_track_fmu(out),
+            "ramp": build_c_vehicle_fmu(out, variant="derivatives")}
 
 
 # ------------------------------------------------------------------ the FMUs on their own
-def test_held_fmus_declare_nothing_and_get_the_step_mean(held_c_fmus: dict[str, Path]) -> None:
-    for path in held_c_fmus.values():
+def test_held_fmus_declare_nothing_but_the_fmi_flags(held_c_fmus: dict[str, Path]) -> None:
+    for key, path in held_c_fmus.items():
         slave = FmuSlave.load(path)
         try:
-            assert not slave.capabilities.can_interpolate_inputs
+            assert slave.capabilities.can_interpolate_inputs == (key == "ramp")
             assert slave.capabilities.input_convention is None  # a standard FMU
         finally:
             slave.free()
+
+
+def test_ramped_c_vehicle_follows_its_input_derivative(held_c_fmus: dict[str, Path]) -> None:
+    vehicle = CVehicle(held_c_fmus["ramp"])
+    try:
+        vehicle.initialise(0.0)
+        vr_z = vehicle.vr("contact[1].rail_z")
+        m_u, m_s = X2000.unsprung_mass, X2000.frame_mass
+        k, c = X2000.primary_stiffness, X2000.primary_damping
+        y = np.array(vehicle.get("wheel[1].z", "wheel[1].vz", "sprung.z", "sprung.vz"))
+        rail = 0.0
+        for slope, h in zip([0.1, -0.3, 0.2, 0.0, -0.1] * 4, [1e-4, 2e-4, 5e-5, 1.5e-4] * 5,
+                            strict=True):
+            def rhs(t: float, s: np.ndarray, start: float = rail, slope: float = slope
+                    ) -> list[float]:
+                suspension = k * (s[2] - s[0]) + c * (s[3] - s[1])
+                contact = X2000_HERTZ_CONSTANT * max(s[0] - start - slope * t, 0.0) ** 1.5
+                return [s[1], X2000.gravity + (suspension - contact) / m_u,
+                        s[3], X2000.gravity + (X2000.carbody_force - suspension) / m_s]
+            y = solve_ivp(rhs, (0.0, h), y, method="DOP853", rtol=1e-12, atol=1e-15).y[:, -1]
+            vehicle.slave.set_real([vr_z], [rail])  # the rail at the start of the step
+            vehicle.slave.set_real_input_derivatives([vr_z], [1], [slope])
+            assert vehicle.step_from_set_inputs(h)
+            rail += slope * h
+        wheel_z, force, rail_input = vehicle.get("wheel[1].z", "contact[1].force",
+                                                 "contact[1].rail_z")
+        assert rail_input == pytest.approx(rail, abs=1e-18)  # extrapolated to the new time
+        assert force == pytest.approx(X2000_HERTZ_CONSTANT * (wheel_z - rail) ** 1.5, rel=1e-12)
+        # RK4 with h omega <= 0.1 against DOP853, as for the held variant
+        assert wheel_z == pytest.approx(y[0], abs=1e-6 * WHEEL_LOAD / X2000.
+                                        linearised_contact_stiffness)
+    finally:
+        vehicle.close()
 
 
 def test_held_c_vehicle_holds_the_rail_and_feeds_it_through(
@@ -221,16 +256,20 @@ def _check(figures: dict) -> None:
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("vehicle", ["vehicle", "ramp"])
 def test_held_c_vehicle_on_the_project_track(
-        held_c_fmus: dict[str, Path], single_contact_fmus: dict[str, Path],
+        vehicle: str, held_c_fmus: dict[str, Path], single_contact_fmus: dict[str, Path],
         swap_cache_dir: Path) -> None:
+    # "vehicle" holds its rail input and gets the step mean, "ramp" declares
+    # canInterpolateInputs and gets the start value and the slope (input derivatives)
     def couple(step: float, mode: str | None) -> Result:
-        return _couple(held_c_fmus["vehicle"], single_contact_fmus["track"], swap_cache_dir,
+        return _couple(held_c_fmus[vehicle], single_contact_fmus["track"], swap_cache_dir,
                        SPEED, STOP, step=step, input_modes={"vehicle": mode} if mode else None)
     figures = _measure(couple)
     _check(figures)
-    # fed end-of-step values, as before issue 12, the held vehicle lags by h / 2: the 64 Hz
-    # oscillation is damped less and its RMS is 21 % off at 1e-4 s (the case discriminates)
+    # fed end-of-step values, as before issue 12, the vehicle holds them (the ramp's slope
+    # is reset by fmi2SetReal) and lags by h / 2: the 64 Hz oscillation is damped less and
+    # its RMS is 21 % off at 1e-4 s (the case discriminates)
     assert figures["end-of-step"]["rms"] > 0.1
 
 

@@ -81,19 +81,32 @@ END_OF_STEP_ANNOTATION = """  <VendorAnnotations>
 """
 
 
+VARIANTS = {
+    # variant: (model identifier suffix, -D defines, modelDescription substitutions)
+    "end-of-step": ("", (), {
+        "INPUTS": "inputs are the values at the end of the coming step, cubic Hermite from "
+                  "those of the previous step within it",
+        "CAN_INTERPOLATE": "false", "VENDOR_ANNOTATIONS": END_OF_STEP_ANNOTATION,
+        "FEEDTHROUGH": ""}),
+    "hold": ("_hold", ("HOLD_INPUTS",), {
+        "INPUTS": "inputs held constant over the step", "CAN_INTERPOLATE": "false",
+        "VENDOR_ANNOTATIONS": "", "FEEDTHROUGH": "12"}),
+    "derivatives": ("_ramp", ("HOLD_INPUTS", "INPUT_DERIVATIVES"), {
+        "INPUTS": "inputs ramped over the step with their first derivatives "
+                  "(fmi2SetRealInputDerivatives), held without them",
+        "CAN_INTERPOLATE": "true", "VENDOR_ANNOTATIONS": "", "FEEDTHROUGH": "12"}),
+}
+"""The C wheelset's input conventions: the project's (declared by a vendor annotation), and
+two standard FMI 2.0 ones that declare nothing beyond canInterpolateInputs."""
+
+
 def build_c_vehicle_fmu(out_dir: Path | str, compiler: str = "gcc",
-                        hold_inputs: bool = False) -> Path:
-    """Build ``c_wheelset.fmu`` (end-of-step inputs, interpolated within the step, declared
-    by a vendor annotation) or, with `hold_inputs`, ``c_wheelset_hold.fmu`` (inputs held over
-    the step, nothing declared: a standard FMI 2.0 FMU) into ``out_dir``; return its path."""
-    if hold_inputs:
-        substitutions = {"INPUTS": "inputs held constant over the step",
-                         "VENDOR_ANNOTATIONS": "", "FEEDTHROUGH": "12"}
-    else:
-        substitutions = {"INPUTS": "inputs are the values at the end of the coming step, "
-                                   "cubic Hermite from those of the previous step within it",
-                         "VENDOR_ANNOTATIONS": END_OF_STEP_ANNOTATION, "FEEDTHROUGH": ""}
+                        variant: str = "end-of-step") -> Path:
+    """Build the C wheelset FMU in one of the `VARIANTS` into ``out_dir``; return its path:
+    ``c_wheelset.fmu`` (end-of-step inputs, interpolated within the step), ``c_wheelset_hold
+    .fmu`` (inputs held over the step) or ``c_wheelset_ramp.fmu`` (input derivatives)."""
+    if variant not in VARIANTS:
+        raise ValueError(f"variant = {variant!r}: must be one of {', '.join(VARIANTS)}")
+    suffix, defines, substitutions = VARIANTS[variant]
     return build_c_fmu(SOURCE_DIR / "wheelset.c", SOURCE_DIR / "modelDescription.xml.in",
-                       f"{MODEL_IDENTIFIER}_hold" if hold_inputs else MODEL_IDENTIFIER,
-                       out_dir, substitutions, ("HOLD_INPUTS",) if hold_inputs else (),
-                       compiler)
+                       MODEL_IDENTIFIER + suffix, out_dir, substitutions, defines, compiler)

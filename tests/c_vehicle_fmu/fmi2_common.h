@@ -6,7 +6,7 @@
  *   double start_time, time and int mode), DEFAULT_PARAMETER[PARAMETER_COUNT], MODEL_GUID;
  *
  * the including file defines the model's own calls: fmi2ExitInitializationMode, fmi2GetReal,
- * fmi2SetReal and fmi2DoStep. fmi2Get/Set/FreeFMUstate copy the whole Snapshot, so one saved
+ * fmi2SetReal and fmi2DoStep, and fmi2SetRealInputDerivatives if INPUT_DERIVATIVES is defined. fmi2Get/Set/FreeFMUstate copy the whole Snapshot, so one saved
  * state can be restored any number of times.
  */
 
@@ -232,6 +232,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
     return fmi2Error;
 }
 
+#ifndef INPUT_DERIVATIVES /* else the model defines fmi2SetRealInputDerivatives */
 fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                        size_t nvr, const fmi2Integer order[],
                                        const fmi2Real value[]) {
@@ -243,6 +244,7 @@ fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference
                                "canInterpolateInputs is false");
     return fmi2Error;
 }
+#endif
 
 fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
                                         size_t nvr, const fmi2Integer order[],

@@ -36,6 +36,12 @@
  * given, and the outputs refer to the state and the inputs as last set (the contact force has
  * direct feedthrough from contact[1].rail_z); no value of a previous step is used.
  *
+ * Input-derivative variant (-DHOLD_INPUTS -DINPUT_DERIVATIVES, canInterpolateInputs = true):
+ * as the held variant, but fmi2SetRealInputDerivatives (order 1) gives the rail a slope: over
+ * the step the rail is rail_z + slope (t - t_n), and after the step the input is advanced to
+ * its extrapolated value at the new time, so the outputs refer to it. fmi2SetReal of the rail
+ * resets its slope to zero (a master that sets values only gets the held variant).
+ *
  * A step that cannot be done (wrong communication point, non-finite inputs, blow-up) returns
  * fmi2Discard and leaves the state at the start of the step. fmi2Get/Set/FreeFMUstate copy
  * the whole state, so one saved state can be restored any number of times.
@@ -91,6 +97,7 @@ typedef struct {
     double parameter[PARAMETER_COUNT];
     double rail_z_end, rail_vz_end; /* inputs as last set: the rail at the end of next step */
     double rail_z_now, rail_vz_now; /* the rail at the current time */
+    double rail_z_slope;            /* input derivative d rail_z / dt (derivative variant) */
     double start_time, time;
     double state[STATE_SIZE];
     double max_substep;
@@ -186,7 +193,10 @@ static int integrate(const Snapshot *m, double H, double *y_end, long *substeps_
         /* stage times from the integer substep counter, as fractions of the step */
         double h = H / (double)n;
 #ifdef HOLD_INPUTS
-        double r0 = m->rail_z_end, r_mid = m->rail_z_end, r1 = m->rail_z_end;
+        /* held, or ramped with the input derivative (zero unless INPUT_DERIVATIVES) */
+        double r0 = m->rail_z_end + m->rail_z_slope * h * (double)k;
+        double r_mid = m->rail_z_end + m->rail_z_slope * h * (k + 0.5);
+        double r1 = m->rail_z_end + m->rail_z_slope * h * (double)(k + 1);
 #else
         double r0 = k == 0 ? m->rail_z_now : rail_at(m, H, (double)k / (double)n);
         double r_mid = rail_at(m, H, (k + 0.5) / (double)n);
@@ -304,6 +314,7 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
             m->now.parameter[vr[i]] = value[i];
         } else if (vr[i] == VR_RAIL_Z) {
             m->now.rail_z_end = value[i];
+            m->now.rail_z_slope = 0.0;
             if (before_stepping) m->now.rail_z_now = value[i]; /* the rail at the start */
         } else if (vr[i] == VR_RAIL_VZ) {
             m->now.rail_vz_end = value[i];
@@ -317,6 +328,27 @@ fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nv
     }
     return fmi2OK;
 }
+
+#ifdef INPUT_DERIVATIVES
+fmi2Status fmi2SetRealInputDerivatives(fmi2Component c, const fmi2ValueReference vr[],
+                                       size_t nvr, const fmi2Integer order[],
+                                       const fmi2Real value[]) {
+    Component *m = (Component *)c;
+    size_t i;
+    if (bad_component(c)) return fmi2Error;
+    for (i = 0; i < nvr; ++i) {
+        if (order[i] != 1 || (vr[i] != VR_RAIL_Z && vr[i] != VR_RAIL_VZ)) {
+            LOG(m, fmi2Error, "logStatusError", "fmi2SetRealInputDerivatives: only first "
+                "derivatives of the rail inputs, not order %d of value reference %u",
+                (int)order[i], (unsigned)vr[i]);
+            return fmi2Error;
+        }
+        /* rail_vz does not enter the Hertz contact: its slope is not needed */
+        if (vr[i] == VR_RAIL_Z) m->now.rail_z_slope = value[i];
+    }
+    return fmi2OK;
+}
+#endif
 
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
@@ -358,6 +390,9 @@ fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint,
     }
     memcpy(s->state, y_end, sizeof y_end);
     s->time = currentCommunicationPoint + communicationStepSize;
+#ifdef HOLD_INPUTS
+    s->rail_z_end += s->rail_z_slope * communicationStepSize; /* the input at the new time */
+#endif
     s->rail_z_now = s->rail_z_end;
     s->rail_vz_now = s->rail_vz_end;
     LOG(m, fmi2OK, "logAll", "step to t = %.9g s in %ld substeps", s->time, substeps);
