@@ -84,10 +84,6 @@ ANNOTATION_TOOL = "railcosim"
 the previous step, so an FMU that does must declare it; one that declares nothing is read as a
 standard FMU (see `slave.input_mode_for`)."""
 
-# Transitional: FMUs built by railcosim.fmubuild before it wrote the annotation follow the
-# end-of-step convention and are recognised by the author the project's scripts declare.
-_END_OF_STEP_AUTHORS = ("railcosim", "railcosim tests")
-
 
 def declared_input_convention(path: str | Path, model_description) -> str | None:
     """The input convention the FMU at `path` declares (vendor annotation), or None.
@@ -107,8 +103,6 @@ def declared_input_convention(path: str | Path, model_description) -> str | None
                                  f"convention = {convention!r}: must be one of "
                                  f"{', '.join(INPUT_MODES)}"])
         return convention
-    if model_description.author in _END_OF_STEP_AUTHORS:
-        return "end-of-step"
     return None
 
 

@@ -62,3 +62,24 @@ def test_capabilities_and_interface_hosts_rely_on(fixture, request):
             variable = variables[f"contact[{i}].{quantity}"]
             assert (variable.causality, variable.type, variable.unit) == (
                 causality, "Real", units[quantity])
+
+
+@pytest.mark.parametrize("fixture", sorted(INTERFACE))
+def test_project_fmus_declare_their_end_of_step_input_convention(fixture, request):
+    """The build writes the vendor annotation by which the master feeds the project's FMUs
+    end-of-step values (they interpolate from the previous step's value themselves); a
+    master that reads nothing would feed them as standard held-input FMUs, at first order."""
+    from orchestrator.fmu import declared_input_convention
+
+    path = request.getfixturevalue(fixture)
+    description = read_model_description(str(path))
+    assert declared_input_convention(path, description) == "end-of-step"
+
+
+def test_build_refuses_an_unknown_input_convention(tmp_path):
+    from railcosim.build.fmubuild import FmuBuildError, build_fmu
+
+    spec = PROJECT_FMUS["vehicle"]
+    with pytest.raises(FmuBuildError, match="input_convention = 'interpolating'"):
+        build_fmu(spec.script_path(), tmp_path, packages=spec.packages,
+                  input_convention="interpolating")

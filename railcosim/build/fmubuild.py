@@ -72,6 +72,10 @@ from fmus.common.errors import RailcosimError
 
 MODEL_DESCRIPTION = "modelDescription.xml"
 
+INPUT_ANNOTATION_TOOL = "railcosim"
+"""Tool name of the vendor annotation that declares the FMU's input convention (read by
+``orchestrator.fmu.declared_input_convention``)."""
+
 ADAPTER_PACKAGE = "fmus.fmi_adapter"
 """Dotted name of the shared FMI adapter in the source tree (packed under a versioned name)."""
 
@@ -178,6 +182,7 @@ def build_fmu(
     resource_files: Mapping[str, str | Path] | None = None,
     can_get_and_set_fmu_state: bool = True,
     adapter: Path | str | None = None,
+    input_convention: str | None = "end-of-step",
 ) -> Path:
     """Build a co-simulation FMU from a pythonfmu ``script`` into ``out_dir``; return its path.
 
@@ -191,12 +196,23 @@ def build_fmu(
             then really support state save/restore.
         adapter: folder of the FMI adapter package to pack if the script or a package imports
             ``fmus.fmi_adapter`` (default: the installed one); tests pass another version.
+        input_convention: how the FMU uses its inputs over a step, declared to masters as the
+            vendor annotation ``<Tool name="railcosim"><Inputs convention=.../></Tool>``
+            (``orchestrator.fmu.declared_input_convention``): ``"end-of-step"`` (default: the
+            project's FMUs take end-of-step values and interpolate from the previous step's),
+            another input mode of the master, or None to declare nothing (a standard FMU).
 
     Raises:
         FmuBuildError: the script or a package is missing, or the built FMU fails
             ``fmpy validate`` (every problem is listed).
     """
     from pythonfmu import FmuBuilder
+
+    from orchestrator.settings import INPUT_MODES
+
+    if input_convention is not None and input_convention not in INPUT_MODES:
+        raise FmuBuildError(f"input_convention = {input_convention!r}: must be one of "
+                            f"{', '.join(INPUT_MODES)} or None")
 
     script = Path(script).resolve()
     if not script.is_file():
@@ -258,7 +274,7 @@ def build_fmu(
                              if m == versioned or m.startswith(versioned + ".")]:
                     del sys.modules[name]
 
-        _rewrite_model_description(built, units)
+        _rewrite_model_description(built, units, input_convention)
         problems = validate(built)
         if problems:
             raise FmuBuildError(
@@ -382,8 +398,10 @@ def _effective_initial(causality: str, variability: str, initial: str | None) ->
     return None
 
 
-def _rewrite_model_description(fmu: Path, units: Mapping[str, str]) -> None:
-    """Add units and UnitDefinitions and rebuild ModelStructure in the FMU's XML in place."""
+def _rewrite_model_description(fmu: Path, units: Mapping[str, str],
+                               input_convention: str | None = None) -> None:
+    """Add units and UnitDefinitions, the input-convention vendor annotation, and rebuild
+    ModelStructure in the FMU's XML in place."""
     with zipfile.ZipFile(fmu) as archive:
         entries = {info.filename: archive.read(info) for info in archive.infolist()}
     root = ElementTree.fromstring(entries[MODEL_DESCRIPTION])
@@ -435,6 +453,15 @@ def _rewrite_model_description(fmu: Path, units: Mapping[str, str]) -> None:
             if child.tag in _BEFORE_UNIT_DEFINITIONS:
                 position = i + 1
         root.insert(position, definitions)
+
+    for old in root.findall("VendorAnnotations"):
+        root.remove(old)
+    if input_convention is not None:
+        # FMI 2.0 schema order: ... DefaultExperiment, VendorAnnotations, ModelVariables, ...
+        annotations = ElementTree.Element("VendorAnnotations")
+        tool = ElementTree.SubElement(annotations, "Tool", name=INPUT_ANNOTATION_TOOL)
+        ElementTree.SubElement(tool, "Inputs", convention=input_convention)
+        root.insert(list(root).index(variables), annotations)
 
     for old in root.findall("ModelStructure"):
         root.remove(old)
