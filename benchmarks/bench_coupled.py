@@ -77,9 +77,9 @@ def _peak_memory_mb() -> float:
 def _job(kind: str, case_file: str, setting: float, lead_in: float, queue) -> None:
     """One timed run in a fresh process; puts its statistics and series on the queue."""
     import numpy as np
+    from railcosim_orchestrator.api import run_case
+    from railcosim_orchestrator.case import load_case
 
-    from orchestrator.api import run_case
-    from orchestrator.case import load_case
     from railcosim.reference import load_reference_case, solve_monolithic, solve_unreduced
     from railcosim.reference.metrics import summary
     from railcosim.reference.monolithic import MonolithicSettings, load_model

@@ -32,11 +32,11 @@ STEPS = (1e-4, 5e-5, 4e-5, 3e-5, 2.5e-5, 2e-5, 1e-5, 5e-6)
 def main(steps: tuple[float, ...]) -> None:
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from railcosim_fmus.track_ground.fmu_core import load_modal_model, model_parameters
+    from railcosim_orchestrator.api import run_case
+    from railcosim_orchestrator.case import load_case
+    from railcosim_orchestrator.ssp import describe_case, write_osp
 
-    from fmus.track_ground.fmu_core import load_modal_model, model_parameters
-    from orchestrator.api import run_case
-    from orchestrator.case import load_case
-    from orchestrator.ssp import describe_case, write_osp
     from railcosim.build.fmubuild import build_project_fmu
 
     log_output_level(CosimLogLevel.ERROR)

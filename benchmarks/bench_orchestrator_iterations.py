@@ -14,8 +14,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+from railcosim_orchestrator import CouplingSettings, StepControl, StepSizeTooSmallError, run
 
-from orchestrator import CouplingSettings, StepControl, StepSizeTooSmallError, run
 from railcosim.build.fmubuild import build_fmu
 
 TESTS = Path(__file__).resolve().parent.parent / "tests"

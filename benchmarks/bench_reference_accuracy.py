@@ -77,9 +77,9 @@ def main() -> None:
     args = ap.parse_args()
 
     import numpy as np
+    from railcosim_orchestrator.api import run_case
+    from railcosim_orchestrator.case import load_case
 
-    from orchestrator.api import run_case
-    from orchestrator.case import load_case
     from railcosim.build.fmubuild import build_project_fmu
     from railcosim.reference import load_reference_case, solve_monolithic, solve_unreduced
     from railcosim.reference.metrics import relative_differences, series_error, summary
@@ -172,7 +172,7 @@ def main() -> None:
               f"{series_error(fulls[1e-5], fulls[5e-6], name, LEAD_IN):.2e} |")
 
     print("\n## 5. Modal truncation vs cut-off (rigid base, 0.05 s, Newmark 2.5e-6 s)\n")
-    from fmus.track_ground.modal import ModalParameters
+    from railcosim_fmus.track_ground.modal import ModalParameters
 
     rigid = case_file(subsoil="rigid", interval=None)
     rigid_case = replace(load_reference_case(rigid), stop_time=0.05)

@@ -18,9 +18,9 @@ from pathlib import Path
 import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+from railcosim_fmus.track_ground.dynamics import MovingLoadTrack
+from railcosim_fmus.track_ground.fmu_core import load_modal_model, model_parameters
 
-from fmus.track_ground.dynamics import MovingLoadTrack
-from fmus.track_ground.fmu_core import load_modal_model, model_parameters
 from railcosim.build.fmubuild import build_project_fmu
 
 REPEATS = 2000

@@ -22,9 +22,9 @@ from pathlib import Path
 
 
 def _case(ground: str, bays: int, queue) -> None:
-    from fmus.track_ground import MeshParameters, TrackParameters, assemble
-    from fmus.track_ground.cache import load_or_reduce
-    from fmus.track_ground.modal import ModalParameters
+    from railcosim_fmus.track_ground import MeshParameters, TrackParameters, assemble
+    from railcosim_fmus.track_ground.cache import load_or_reduce
+    from railcosim_fmus.track_ground.modal import ModalParameters
 
     params = TrackParameters.paper(ground, mesh=MeshParameters(bays=bays))
     t0 = time.perf_counter()

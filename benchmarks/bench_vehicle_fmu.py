@@ -15,9 +15,15 @@ from pathlib import Path
 import numpy as np
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
+from railcosim_fmus.vehicle.model import (
+    RailMotion,
+    build_model,
+    static_equilibrium,
+    step,
+    substep_count,
+)
+from railcosim_fmus.vehicle.parameters import VehicleParameters
 
-from fmus.vehicle.model import RailMotion, build_model, static_equilibrium, step, substep_count
-from fmus.vehicle.parameters import VehicleParameters
 from railcosim.build.fmubuild import build_project_fmu
 
 STEP_SIZES = (2.5e-5, 1e-4, 5e-4, 1e-3)

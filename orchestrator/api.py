@@ -132,7 +132,7 @@ def run(
 
 def run_case(case: Case, output_dir: str | Path | None = None,
              progress: bool | None = None) -> Result:
-    """Run a case from `orchestrator.case.load_case` (arguments override the case)."""
+    """Run a case from `railcosim_orchestrator.case.load_case` (arguments override the case)."""
     return run(
         case.fmus,
         case.stop_time,

@@ -32,7 +32,7 @@ Example (paths are relative to the case file)::
     parameters = { speed = 55.0 }
     inputs = "step-mean"        # optional override of the input mode the FMU's model
                                 # description implies: "end-of-step", "step-mean",
-                                # "derivatives" (see orchestrator.settings.INPUT_MODES)
+                                # "derivatives" (see railcosim_orchestrator.settings.INPUT_MODES)
 
     [[connection]]              # optional explicit list instead of `interface`
     from = "vehicle.contact[1].force"
@@ -83,7 +83,7 @@ _TOP = {"simulation": (dict,), "step": (dict,), "coupling": (dict,), "fmu": (lis
 
 @dataclass(frozen=True)
 class Case:
-    """A validated case: everything `orchestrator.api.run` needs."""
+    """A validated case: everything `railcosim_orchestrator.api.run` needs."""
 
     fmus: dict[str, Path]
     stop_time: float

@@ -1,6 +1,6 @@
 """Exceptions raised by the master. Library code raises; the CLI reports.
 
-All derive from the project's root :class:`fmus.common.errors.RailcosimError` (a plain
+All derive from the project's root :class:`railcosim_fmus.common.errors.RailcosimError` (a plain
 exception class with no railway content; see that module for the whole hierarchy).
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from fmus.common.errors import RailcosimError
+from railcosim_fmus.common.errors import RailcosimError
 
 
 class CouplingError(RailcosimError, ValueError):

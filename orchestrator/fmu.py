@@ -33,7 +33,7 @@ from .slave import Capabilities, VariableInfo
 
 _STATUS_LEVEL = [logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL,
                  logging.INFO]
-fmu_log = logging.getLogger("orchestrator.fmu")
+fmu_log = logging.getLogger("railcosim_orchestrator.fmu")
 
 
 def _log_message(environment, instance_name, status, category, message) -> None:

@@ -2,7 +2,7 @@
 
 The master talks to slaves only through the `Slave` protocol below, which mirrors the FMI 2.0
 co-simulation calls one to one (value references, doStep, get/set/free state). `FmuSlave` in
-`orchestrator.fmu` implements it on top of fmpy for any FMI 2.0 CS FMU (pythonfmu or C);
+`railcosim_orchestrator.fmu` implements it on top of fmpy for any FMI 2.0 CS FMU (pythonfmu or C);
 tests implement it with small pure-Python fakes that record the calls made to them.
 """
 
@@ -39,7 +39,7 @@ class Capabilities:
     can_interpolate_inputs: bool = False
     input_convention: str | None = None
     """How the FMU uses the inputs over a step, as its model description declares it
-    (vendor annotation, see `orchestrator.fmu`): one of `settings.INPUT_MODES`, or None if
+    (vendor annotation, see `railcosim_orchestrator.fmu`): one of `settings.INPUT_MODES`, or None if
     it declares nothing, as standard FMUs do."""
 
 

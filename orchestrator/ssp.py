@@ -1,8 +1,8 @@
 """System structure files of a coupled case: SSP 1.0 (.ssp) and OSP (OspSystemStructure.xml).
 
 Third-party FMI hosts do not read the project's TOML cases; they read system descriptions.
-This module turns a case (:class:`orchestrator.case.Case`) into a :class:`CoupledSystem` (the
-FMUs, their start values typed by each FMU's model description, and the explicit connections)
+This module turns a case (:class:`railcosim_orchestrator.case.Case`) into a :class:`CoupledSystem`
+(the FMUs, their start values typed by each FMU's model description, and the explicit connections)
 and writes it as
 
 * an **SSP 1.0** archive (Modelica Association "System Structure and Parameterization"): a zip
@@ -26,7 +26,7 @@ Prefixes: libcosim's SSP parser matches the literal names ``ssd:``, ``ssc:``, ``
 
 The master reads an SSP it wrote with :func:`read_ssp` (a validated ``Case`` whose FMU paths
 point into the extracted archive) or runs it with :func:`run_ssp`; the settings pass through
-:func:`orchestrator.case.parse_case`, the same validation as a TOML case.
+:func:`railcosim_orchestrator.case.parse_case`, the same validation as a TOML case.
 """
 
 from __future__ import annotations
@@ -175,8 +175,8 @@ def describe_case(case: Case, name: str = "railcosim") -> CoupledSystem:
     """The coupled system of ``case``, with explicit connections and typed start values.
 
     Connections are the case's list or, without one, those the master would make from the
-    case's interface patterns (:func:`orchestrator.connections.connect_by_name`), found from
-    the model descriptions without instantiating any FMU.
+    case's interface patterns (:func:`railcosim_orchestrator.connections.connect_by_name`), found
+    from the model descriptions without instantiating any FMU.
 
     Raises:
         CouplingError: listing every problem (unknown variables, values that do not fit the
@@ -556,7 +556,7 @@ def read_ssp(path: str | Path, directory: str | Path, max_step: float | None = N
 
     Raises:
         CaseError: listing every problem (missing SSD, components that are not FMUs, unknown
-            value types, no stop time, and everything :func:`orchestrator.case.parse_case`
+            value types, no stop time, and everything :func:`railcosim_orchestrator.case.parse_case`
             finds in the settings).
     """
     path = Path(path)
@@ -685,7 +685,7 @@ def read_ssp(path: str | Path, directory: str | Path, max_step: float | None = N
 
 def run_ssp(path: str | Path, output_dir: str | Path | None = None, progress: bool = False,
             max_step: float | None = None):
-    """Run an SSP archive with the project master; return its ``orchestrator.Result``.
+    """Run an SSP archive with the project master; return its ``railcosim_orchestrator.Result``.
 
     The archive is extracted into a temporary folder for the run. ``output_dir``: where the
     master writes results.csv, steps.csv and results.mat (none if None).

@@ -93,8 +93,8 @@ def ci_track(track_cache_root: Path):
     settings (soil cut-off 100 Hz with the shifted soil vectors: receptance within 0.94 % of
     the unreduced one up to 1 kHz; see test_track_modal).
     """
-    from fmus.track_ground import assemble
-    from fmus.track_ground.fmu_core import load_modal_model, model_parameters
+    from railcosim_fmus.track_ground import assemble
+    from railcosim_fmus.track_ground.fmu_core import load_modal_model, model_parameters
 
     cache = track_cache_root / "modal"
     memo: dict = {}

@@ -93,8 +93,8 @@ class ReferenceStudy:
         """Co-simulation result (orchestrator Result) of the case, written to disk too."""
         key = ("cosim", irregularity, step, interval, subsoil)
         if key not in self._runs:
-            from orchestrator.api import run_case
-            from orchestrator.case import load_case
+            from railcosim_orchestrator.api import run_case
+            from railcosim_orchestrator.case import load_case
 
             path = self.case_file(irregularity, step, interval, subsoil=subsoil)
             self._runs[key] = run_case(load_case(path), output_dir=path.with_suffix(""))

@@ -340,14 +340,14 @@ def test_instantiate_free_cycles_reproduce_the_run(fmus, conformance_cache):
 def test_two_adapter_versions_run_side_by_side(tmp_path: Path, vehicle_fmu: Path):
     """A track FMU built from a changed adapter and the vehicle FMU built from the project's
     one, loaded in one process: each runs its own glue (its own module, its own marker)."""
-    source = package_directory("fmus.fmi_adapter")
+    source = package_directory("railcosim_fmus.fmi_adapter")
     changed = tmp_path / "fmi_adapter"
     shutil.copytree(source, changed, ignore=shutil.ignore_patterns("__pycache__"))
     glue = changed / "glue.py"
     glue.write_text(glue.read_text().replace('glue.info(f"railcosim FMI adapter {ADAPTER_NAME}")',
                                              'glue.info(f"railcosim FMI adapter {ADAPTER_NAME} '
                                              '(test build)")'))
-    # Built in a fresh process: this one has imported fmus.track_ground from an FMU's
+    # Built in a fresh process: this one has imported railcosim_fmus.track_ground from an FMU's
     # (since deleted) extracted folder, which the build would take as the source.
     build = (
         "import sys\n"
@@ -382,7 +382,8 @@ def test_two_adapter_versions_run_side_by_side(tmp_path: Path, vehicle_fmu: Path
                            str(Path(__file__).parent)], capture_output=True, text=True,
                           check=True)
     assert done.stdout.splitlines() == [
-        f"railcosim FMI adapter fmus.fmi_adapter_{ours}",
-        f"railcosim FMI adapter fmus.fmi_adapter_{theirs} (test build)",
-        f"railcosim FMI adapter fmus.fmi_adapter_{ours}",  # a vehicle after the changed track
+        f"railcosim FMI adapter railcosim_fmus.fmi_adapter_{ours}",
+        f"railcosim FMI adapter railcosim_fmus.fmi_adapter_{theirs} (test build)",
+        # a vehicle after the changed track
+        f"railcosim FMI adapter railcosim_fmus.fmi_adapter_{ours}",
     ]

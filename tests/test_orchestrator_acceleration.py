@@ -10,8 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from orchestrator.acceleration import IQNILS, Aitken, ConstantRelaxation, extrapolate
+from railcosim_orchestrator.acceleration import IQNILS, Aitken, ConstantRelaxation, extrapolate
 
 
 def solve(accelerator, operator, offset, x0, max_evaluations=50, tolerance=1e-11):

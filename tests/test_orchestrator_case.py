@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from fmus_oscillator.reference import TwoMassOscillator
+from railcosim_orchestrator.api import run_case
+from railcosim_orchestrator.case import load_case
+from railcosim_orchestrator.errors import CaseError
 from scipy.io import loadmat
 
-from orchestrator.api import run_case
-from orchestrator.case import load_case
-from orchestrator.errors import CaseError
 from railcosim.cli import main
 
 OSCILLATOR = TwoMassOscillator().released_in_first_mode()

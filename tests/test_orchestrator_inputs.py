@@ -11,14 +11,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from fmus_oscillator.fakes import fake_pair
+from railcosim_orchestrator.case import parse_case
+from railcosim_orchestrator.connections import Connection
+from railcosim_orchestrator.errors import CaseError, CouplingError
+from railcosim_orchestrator.master import Master
+from railcosim_orchestrator.settings import CouplingSettings, StepControl, ToleranceRule
+from railcosim_orchestrator.slave import Capabilities, input_mode_for
 from scipy.linalg import expm
-
-from orchestrator.case import parse_case
-from orchestrator.connections import Connection
-from orchestrator.errors import CaseError, CouplingError
-from orchestrator.master import Master
-from orchestrator.settings import CouplingSettings, StepControl, ToleranceRule
-from orchestrator.slave import Capabilities, input_mode_for
 
 LOOP = [Connection("b", "u", "a", "u"), Connection("a", "y", "b", "y")]
 HOLDS = Capabilities(can_get_and_set_state=True, can_handle_variable_step=True)

@@ -22,7 +22,7 @@ SCENARIO = textwrap.dedent("""
     import gc, json, logging, sys
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
-    from orchestrator.fmu import FmuSlave
+    from railcosim_orchestrator.fmu import FmuSlave
 
     path = sys.argv[1]
     messages = []
@@ -31,7 +31,7 @@ SCENARIO = textwrap.dedent("""
         def emit(self, record):
             messages.append(record.getMessage())
 
-    fmu_log = logging.getLogger("orchestrator.fmu")
+    fmu_log = logging.getLogger("railcosim_orchestrator.fmu")
     fmu_log.addHandler(Keep())
     fmu_log.setLevel(logging.DEBUG)
 

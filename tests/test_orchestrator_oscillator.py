@@ -19,15 +19,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 from fmus_oscillator.reference import TwoMassOscillator
+from railcosim_orchestrator import api
+from railcosim_orchestrator.api import load_slaves, run_master
+from railcosim_orchestrator.connections import connect_by_name
+from railcosim_orchestrator.errors import CouplingError, StepSizeTooSmallError
+from railcosim_orchestrator.master import ExplicitCouplingWarning, Master
+from railcosim_orchestrator.recording import Recorder
+from railcosim_orchestrator.settings import CouplingSettings, StepControl
 from scipy.io import loadmat
-
-from orchestrator import api
-from orchestrator.api import load_slaves, run_master
-from orchestrator.connections import connect_by_name
-from orchestrator.errors import CouplingError, StepSizeTooSmallError
-from orchestrator.master import ExplicitCouplingWarning, Master
-from orchestrator.recording import Recorder
-from orchestrator.settings import CouplingSettings, StepControl
 
 INTERFACE = ("coupling.*",)
 STEP = 1e-3  # s
@@ -220,8 +219,7 @@ def test_fmu_state_is_usable_after_a_discard(oscillator_fmus):
     it); restoring the saved state must still give a working FMU: the wrapper reports the
     discard as False and the retried step equals the same step done without any discard."""
     from fmpy.fmi2 import fmi2Terminated
-
-    from orchestrator.fmu import FmuSlave
+    from railcosim_orchestrator.fmu import FmuSlave
 
     def prepared(discard_after: float) -> FmuSlave:
         slave = FmuSlave.load(oscillator_fmus["mass1"], "mass1")

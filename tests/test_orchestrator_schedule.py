@@ -13,14 +13,18 @@ from fractions import Fraction
 import numpy as np
 import pytest
 from fmus_oscillator.fakes import FakeSlave, fake_pair
+from railcosim_orchestrator import api
+from railcosim_orchestrator.connections import Connection, connect_by_name
+from railcosim_orchestrator.errors import CouplingError, FmuCallError, StepSizeTooSmallError
+from railcosim_orchestrator.master import ExplicitCouplingWarning, Master
+from railcosim_orchestrator.settings import (
+    CouplingSettings,
+    StepControl,
+    ToleranceRule,
+    name_matches,
+)
+from railcosim_orchestrator.slave import Capabilities, VariableInfo
 from scipy.io import loadmat
-
-from orchestrator import api
-from orchestrator.connections import Connection, connect_by_name
-from orchestrator.errors import CouplingError, FmuCallError, StepSizeTooSmallError
-from orchestrator.master import ExplicitCouplingWarning, Master
-from orchestrator.settings import CouplingSettings, StepControl, ToleranceRule, name_matches
-from orchestrator.slave import Capabilities, VariableInfo
 
 LOOP = [Connection("b", "u", "a", "u"), Connection("a", "y", "b", "y")]
 PLAIN = CouplingSettings(acceleration="constant", initial_relaxation=1.0, max_iterations=60)

@@ -102,9 +102,8 @@ def test_smooth_rail_displacement_is_the_moving_static_deflection_amplified(ci_f
     slightly; the sleeper-passing force variation adds a few per cent. Asserted: the
     co-simulated peak is 1.0-1.3 times the static one (measured 1.16)."""
     import scipy.sparse.linalg as sla
-
-    from fmus.track_ground import assemble
-    from fmus.track_ground.receptance import rail_load_vector
+    from railcosim_fmus.track_ground import assemble
+    from railcosim_fmus.track_ground.receptance import rail_load_vector
 
     run = _run(ci_figures, "stiff-smooth")
     problem = run.case.problem

@@ -8,8 +8,8 @@ import csv
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from railcosim_orchestrator.recording import read_csv_result
 
-from orchestrator.recording import read_csv_result
 from railcosim.cli import main
 
 # slow: reference solver runs through the CLI

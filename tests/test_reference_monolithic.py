@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from railcosim_fmus.vehicle.model import build_model
+from railcosim_fmus.vehicle.parameters import x2000_parameters
 from scipy.integrate import solve_ivp
 
-from fmus.vehicle.model import build_model
-from fmus.vehicle.parameters import x2000_parameters
 from railcosim.irregularity import default_profile_path
 from railcosim.reference import ProbePoints, RailSurface, ReferenceCase, solve_monolithic
 from railcosim.reference.coupling import ModalRail
@@ -38,7 +38,8 @@ def _case(params, **changes) -> ReferenceCase:
 
 
 def test_vectorised_rail_rows_equal_the_modal_model(rigid):
-    """The batched interpolation (fmus.track_ground.rail, used by the track stepping and the
+    """The batched interpolation (railcosim_fmus.track_ground.rail, used by the track stepping and
+    the
     monolithic solver) is ModalModel.rail_point/rail_row/residual_between/probe_residual_to
     (same element search and shape functions): equal to round-off (1e-12 relative)."""
     _, model = rigid
@@ -72,7 +73,7 @@ def test_radau_collocation_equals_scipy_radau(ci_track, track_cache_root):
     restarted at every breakpoint. 10-bay rigid track, 600 Hz cut-off (40 modes) to keep
     scipy's dense Jacobians cheap. Contact forces agree within 1e-8 of the static wheel load
     (measured 5e-10; both integrators are far below that, the rest is scipy's tolerance)."""
-    from fmus.track_ground.fmu_core import load_modal_model, model_parameters
+    from railcosim_fmus.track_ground.fmu_core import load_modal_model, model_parameters
 
     params, modal = model_parameters({"subsoil": "rigid", "bays": 10, "modal_cutoff": 600.0})
     model = load_modal_model(params, modal, track_cache_root / "modal")

@@ -8,8 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-from orchestrator.recording import read_csv_result
+from railcosim_orchestrator.recording import read_csv_result
 
 # slow: both reference solvers on the CI case
 pytestmark = pytest.mark.slow

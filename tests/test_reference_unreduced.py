@@ -8,12 +8,12 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+from railcosim_fmus.track_ground.fmu_core import load_modal_model
+from railcosim_fmus.track_ground.modal import ModalParameters
+from railcosim_fmus.track_ground.receptance import rail_load_vector
+from railcosim_fmus.vehicle.parameters import x2000_parameters
 from reference_support import LEAD_IN
 
-from fmus.track_ground.fmu_core import load_modal_model
-from fmus.track_ground.modal import ModalParameters
-from fmus.track_ground.receptance import rail_load_vector
-from fmus.vehicle.parameters import x2000_parameters
 from railcosim.irregularity import default_profile_path
 from railcosim.reference import (
     ProbePoints,

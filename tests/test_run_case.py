@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from click.testing import CliRunner
+from railcosim_orchestrator.case import load_case
+from railcosim_orchestrator.errors import CaseError
 
-from orchestrator.case import load_case
-from orchestrator.errors import CaseError
 from railcosim.config import (
     BUILTIN_CASES,
     DEFAULT_CASE,

@@ -28,11 +28,10 @@ from click.testing import CliRunner
 from fmpy import read_model_description
 from fmpy.ssp.ssd import read_ssd
 from lxml import etree
-
-from orchestrator.api import run_case
-from orchestrator.case import load_case
-from orchestrator.errors import CaseError, CouplingError
-from orchestrator.ssp import (
+from railcosim_orchestrator.api import run_case
+from railcosim_orchestrator.case import load_case
+from railcosim_orchestrator.errors import CaseError, CouplingError
+from railcosim_orchestrator.ssp import (
     MASTER_ANNOTATION,
     NS_MASTER,
     NS_OSP,
@@ -47,6 +46,7 @@ from orchestrator.ssp import (
     write_osp,
     write_ssp,
 )
+
 from railcosim.cli import main
 
 pytestmark = pytest.mark.usefixtures("host_modal_cache")

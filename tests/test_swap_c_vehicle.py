@@ -15,14 +15,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from railcosim_fmus.vehicle.model import RailMotion, build_model, static_equilibrium, step
+from railcosim_fmus.vehicle.parameters import X2000_HERTZ_CONSTANT, x2000_parameters
+from railcosim_orchestrator import CouplingSettings, FmuSlave, StepControl, run
 from scipy.integrate import solve_ivp
 
-from fmus.vehicle.model import RailMotion, build_model, static_equilibrium, step
-from fmus.vehicle.parameters import X2000_HERTZ_CONSTANT, x2000_parameters
-from orchestrator import CouplingSettings, FmuSlave, StepControl, run
 from railcosim.build.fmubuild import validate
 
-# The project's X2000 values for one wheel (fmus.vehicle.parameters, Table 1 of the paper);
+# The project's X2000 values for one wheel (railcosim_fmus.vehicle.parameters, Table 1);
 # the C FMU's defaults are the same numbers, the Hertz constant is set from the project's.
 X2000 = x2000_parameters(1)
 C_VEHICLE_PARAMETERS = {
@@ -237,7 +237,7 @@ def test_wrong_communication_point_is_discarded_and_changes_nothing(
     c_vehicle.initialise(0.0)
     assert c_vehicle.step(1e-6, 0.0, 1e-4)
     before = c_vehicle.get("contact[1].force", "wheel[1].z", "wheel[1].vz")
-    caplog.set_level("WARNING", logger="orchestrator.fmu")
+    caplog.set_level("WARNING", logger="railcosim_orchestrator.fmu")
     assert not c_vehicle.slave.do_step(5.0, 1e-4)  # fmi2Discard
     assert c_vehicle.get("contact[1].force", "wheel[1].z", "wheel[1].vz") == before
     # the FMU's printf arguments were formatted by fmpy's logger proxy

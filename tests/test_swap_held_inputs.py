@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 from c_track_fmu.build import build_c_track_fmu
 from c_vehicle_fmu.build import build_c_vehicle_fmu
+from railcosim_orchestrator import FmuSlave, Result, StepControl, run
 from scipy.integrate import solve_ivp
 from scipy.optimize import minimize_scalar
 from test_swap_c_vehicle import (
@@ -35,8 +36,6 @@ from test_swap_c_vehicle import (
     CVehicle,
     _couple,
 )
-
-from orchestrator import FmuSlave, Result, StepControl, run
 
 STOP = 0.03  # s: two periods of the 64 Hz wheel-on-track oscillation started by the start
 REFERENCE_STEP = 1e-5  # s

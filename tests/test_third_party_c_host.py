@@ -22,8 +22,7 @@ from pathlib import Path
 
 import pytest
 from fmpy import extract, read_model_description
-
-from fmus.vehicle.parameters import x2000_parameters
+from railcosim_fmus.vehicle.parameters import x2000_parameters
 
 HOST_SOURCE = Path(__file__).parent / "c_host" / "fmi_host.c"
 

@@ -1,7 +1,7 @@
 """The vehicle and track FMUs coupled in libcosim, from the files the project writes (issue 8).
 
 libcosim (PyPI libcosimpy, the Open Simulation Platform's co-simulation engine) loads the
-OspSystemStructure.xml written by :func:`orchestrator.ssp.write_osp` for the host
+OspSystemStructure.xml written by :func:`railcosim_orchestrator.ssp.write_osp` for the host
 case (tests/conftest.py: the bogie at 200 km/h on the 30-bay CI track on a rigid base, 0.05 s)
 and runs its fixed-step algorithm. That algorithm is non-iterative: in every step all FMUs
 run in parallel on the outputs the others had at the start of the step. The project FMUs take
@@ -25,11 +25,10 @@ import pytest
 from libcosimpy.CosimExecution import CosimExecution  # libcosimpy: a test extra (pyproject)
 from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
 from libcosimpy.CosimObserver import CosimObserver
-
-from fmus.vehicle.parameters import x2000_parameters
-from orchestrator.api import run_case
-from orchestrator.case import load_case
-from orchestrator.ssp import describe_case, write_osp, write_ssp
+from railcosim_fmus.vehicle.parameters import x2000_parameters
+from railcosim_orchestrator.api import run_case
+from railcosim_orchestrator.case import load_case
+from railcosim_orchestrator.ssp import describe_case, write_osp, write_ssp
 
 # slow: libcosim runs at 1e-5 s
 pytestmark = [pytest.mark.usefixtures("host_modal_cache"), pytest.mark.slow]

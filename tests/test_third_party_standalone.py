@@ -15,9 +15,8 @@ import numpy as np
 import pytest
 import scipy.sparse.linalg as sla
 from fmpy import simulate_fmu
-
-from fmus.track_ground.receptance import rail_load_vector
-from fmus.vehicle.parameters import x2000_parameters
+from railcosim_fmus.track_ground.receptance import rail_load_vector
+from railcosim_fmus.vehicle.parameters import x2000_parameters
 
 pytestmark = pytest.mark.usefixtures("host_modal_cache")
 

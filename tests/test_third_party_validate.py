@@ -69,7 +69,7 @@ def test_project_fmus_declare_their_end_of_step_input_convention(fixture, reques
     """The build writes the vendor annotation by which the master feeds the project's FMUs
     end-of-step values (they interpolate from the previous step's value themselves); a
     master that reads nothing would feed them as standard held-input FMUs, at first order."""
-    from orchestrator.fmu import declared_input_convention
+    from railcosim_orchestrator.fmu import declared_input_convention
 
     path = request.getfixturevalue(fixture)
     description = read_model_description(str(path))

@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
-
-from fmus.track_ground import (
+from railcosim_fmus.track_ground import (
     ClampedRailEnds,
     FixedBottom,
     FixedSides,
@@ -36,10 +35,10 @@ from fmus.track_ground import (
     rail_end_boundary,
     side_boundary,
 )
-from fmus.track_ground.boundaries import RAIL_END_BOUNDARIES, SIDE_BOUNDARIES
-from fmus.track_ground.cache import cache_key
-from fmus.track_ground.modal import ModalParameters, _partition_soil
-from fmus.track_ground.receptance import rail_load_vector
+from railcosim_fmus.track_ground.boundaries import RAIL_END_BOUNDARIES, SIDE_BOUNDARIES
+from railcosim_fmus.track_ground.cache import cache_key
+from railcosim_fmus.track_ground.modal import ModalParameters, _partition_soil
+from railcosim_fmus.track_ground.receptance import rail_load_vector
 
 WHEEL_LOAD = 18.25e3 * 9.81 / 2  # N, half the paper's axle load (Table 1)
 SIDES = ("viscous", "roller", "fixed", "free")

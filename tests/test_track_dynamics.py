@@ -1,4 +1,4 @@
-"""Moving-load time stepping of the modal track (fmus.track_ground.dynamics, Eqs. 13-21),
+"""Moving-load time stepping of the modal track (railcosim_fmus.track_ground.dynamics, Eqs. 13-21),
 checked against the unreduced finite-element model: statics by a direct sparse solve
 (K u = N^T F) and harmonic steady states by the unreduced receptance."""
 
@@ -7,9 +7,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import scipy.sparse.linalg as sla
-
-from fmus.track_ground.dynamics import MovingLoadTrack
-from fmus.track_ground.receptance import (
+from railcosim_fmus.track_ground.dynamics import MovingLoadTrack
+from railcosim_fmus.track_ground.receptance import (
     modal_receptance,
     rail_load_vector,
     unreduced_receptance,
@@ -149,12 +148,11 @@ def test_step_coefficients_integrate_a_quadratic_load_exactly(lam):
     series and the closed form of the coefficients). Tolerance 1e-10: the closed form of the
     linear coefficients loses up to eps / |z|^2 ~ 1e-10 just above their series threshold
     |z| = 1e-3 (measured 7e-12 at lambda = -0.5 + 10i; the others 1e-15 or better)."""
-    from scipy.integrate import quad
-
-    from fmus.track_ground.modal import (
+    from railcosim_fmus.track_ground.modal import (
         exponential_step_coefficients,
         quadratic_step_coefficient,
     )
+    from scipy.integrate import quad
 
     h, a, b, c = 1e-4, 2.0, -3e3, 5e7
     E, c0, c1 = exponential_step_coefficients(np.array([lam]), h)

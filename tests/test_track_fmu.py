@@ -30,11 +30,11 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
+from railcosim_fmus.track_ground.dynamics import MovingLoadTrack
+from railcosim_fmus.track_ground.fmu_core import _Probes
+from railcosim_fmus.track_ground.profile import SmoothProfile, read_profile_csv
+from railcosim_fmus.track_ground.receptance import rail_load_vector
 
-from fmus.track_ground.dynamics import MovingLoadTrack
-from fmus.track_ground.fmu_core import _Probes
-from fmus.track_ground.profile import SmoothProfile, read_profile_csv
-from fmus.track_ground.receptance import rail_load_vector
 from railcosim.build.fmubuild import validate
 from railcosim.irregularity import default_profile_path
 
@@ -197,10 +197,11 @@ def test_model_description_declares_the_interface(track_fmu):
     with zipfile.ZipFile(track_fmu) as archive:
         names = set(archive.namelist())
         packed_profile = archive.read("resources/irregularity_default.csv")
-    assert {"resources/fmus/track_ground/fmu_core.py", "resources/fmus/track_ground/modal.py",
-            "resources/fmus/track_ground/profile.py", "resources/railcosim_track_fmu.py",
-            "resources/railcosim_track.json"} <= names
-    assert "resources/fmus/__init__.py" not in names  # fmus stays a namespace package
+    packed = "resources/railcosim_fmus/track_ground"
+    assert {f"{packed}/fmu_core.py", f"{packed}/modal.py", f"{packed}/profile.py",
+            "resources/railcosim_track_fmu.py", "resources/railcosim_track.json"} <= names
+    # railcosim_fmus stays a namespace package
+    assert "resources/railcosim_fmus/__init__.py" not in names
     assert not any(n.startswith("resources/railcosim/") for n in names)  # no shadow package
     assert packed_profile == default_profile_path().read_bytes()
 
@@ -519,7 +520,8 @@ def test_invalid_parameters_make_every_step_discard_with_the_reason(track_fmu, c
 CLEAN_PROCESS = '''
 import importlib.util, json, shutil, sys
 sys.path.append(sys.argv[1])  # site-packages only: no railcosim, no source tree
-assert importlib.util.find_spec("fmus") is None and importlib.util.find_spec("railcosim") is None
+assert importlib.util.find_spec("railcosim_fmus") is None
+assert importlib.util.find_spec("railcosim") is None
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 md = read_model_description(sys.argv[2])
@@ -538,7 +540,7 @@ fmu.setReal([vr["contact[1].x"], vr["contact[2].x"], vr["contact[1].force"],
 fmu.exitInitializationMode()
 out = [vr["contact[1].rail_z"], vr["contact[1].irregularity"], vr["contact[1].rail_deflection"]]
 print(json.dumps({"rail": fmu.getReal(out),
-                  "module": sys.modules["fmus.track_ground.fmu_core"].__file__,
+                  "module": sys.modules["railcosim_fmus.track_ground.fmu_core"].__file__,
                   "folder": str(folder)}))
 fmu.terminate()
 fmu.freeInstance()
@@ -593,9 +595,9 @@ def test_modal_settings_from_the_fmu_parameters():
     """The FMU's string soil_shifts (spaces or commas) and max_soil_modes reach
     ModalParameters; the defaults give exactly ModalParameters() (same cache key); bad values
     name the parameter."""
-    from fmus.track_ground.fmu_core import model_parameters
-    from fmus.track_ground.modal import ModalParameters
-    from fmus.track_ground.parameters import ParameterError
+    from railcosim_fmus.track_ground.fmu_core import model_parameters
+    from railcosim_fmus.track_ground.modal import ModalParameters
+    from railcosim_fmus.track_ground.parameters import ParameterError
 
     assert model_parameters({})[1] == ModalParameters()
     modal = model_parameters({"soil_shifts": "1.2, 2 4", "max_soil_modes": 50})[1]

@@ -1,12 +1,12 @@
-"""Tests of the linear interpolation on a line of nodes (fmus.track_ground.elements), the soil
+"""Tests of the linear interpolation on a line of nodes (railcosim_fmus.track_ground.elements), the
+soil
 surface probe of the track FMU and of both reference solvers."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-
-from fmus.track_ground.elements import linear_interpolation, locate_on_line
+from railcosim_fmus.track_ground.elements import linear_interpolation, locate_on_line
 
 # non-uniform nodes, as a graded mesh would have
 NODES = np.array([0.0, 0.325, 0.65, 1.3, 2.6, 2.925])

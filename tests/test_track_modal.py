@@ -12,16 +12,15 @@ import pytest
 import scipy.linalg as sl
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
-
-from fmus.track_ground import (
+from railcosim_fmus.track_ground import (
     MeshParameters,
     PadParameters,
     ParameterError,
     TrackParameters,
     assemble,
 )
-from fmus.track_ground.cache import cache_key, load, load_or_reduce, save
-from fmus.track_ground.modal import (
+from railcosim_fmus.track_ground.cache import cache_key, load, load_or_reduce, save
+from railcosim_fmus.track_ground.modal import (
     ModalParameters,
     complex_modes,
     count_below,
@@ -29,7 +28,7 @@ from fmus.track_ground.modal import (
     real_modes,
     reduce,
 )
-from fmus.track_ground.receptance import (
+from railcosim_fmus.track_ground.receptance import (
     modal_receptance,
     rail_load_vector,
     unreduced_receptance,

@@ -13,8 +13,7 @@ import numpy as np
 import pytest
 import scipy.linalg as sl
 import scipy.sparse.linalg as sla
-
-from fmus.track_ground import (
+from railcosim_fmus.track_ground import (
     BallastParameters,
     MeshParameters,
     PadParameters,
@@ -26,9 +25,9 @@ from fmus.track_ground import (
     TrackParameters,
     assemble,
 )
-from fmus.track_ground.assembly import assemble_free_rail, ballast_area
-from fmus.track_ground.elements import plane_strain_elasticity, quad4, timoshenko_beam
-from fmus.track_ground.receptance import rail_load_vector, unreduced_receptance
+from railcosim_fmus.track_ground.assembly import assemble_free_rail, ballast_area
+from railcosim_fmus.track_ground.elements import plane_strain_elasticity, quad4, timoshenko_beam
+from railcosim_fmus.track_ground.receptance import rail_load_vector, unreduced_receptance
 
 WHEEL_LOAD = 18.25e3 * 9.81 / 2  # N, half the paper's axle load (Table 1)
 

@@ -1,4 +1,5 @@
-"""Tests of the wheel-rail contact module (fmus.vehicle.contact): compression, the Hertz law and
+"""Tests of the wheel-rail contact module (railcosim_fmus.vehicle.contact): compression, the Hertz
+law and
 its linearised variant (force, tangent, inverse), and the contact-force Newton solve.
 
 The Hertz constant from geometry is tested in test_vehicle_model.py.
@@ -11,14 +12,13 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
-from fmus.vehicle.contact import (
+from railcosim_fmus.vehicle.contact import (
     HertzLaw,
     LinearisedHertzLaw,
     contact_compression,
     solve_contact_forces,
 )
-from fmus.vehicle.parameters import VehicleParameters, x2000_parameters
+from railcosim_fmus.vehicle.parameters import VehicleParameters, x2000_parameters
 
 C_H = 9.88e10  # N/m^1.5, the X2000 value (rounded)
 P_REF = 89.5e3  # N, about the X2000 static wheel load

@@ -25,9 +25,9 @@ from fmpy.fmi2 import (
     fmi2CallbackLoggerTYPE,
     fmi2LastSuccessfulTime,
 )
+from railcosim_fmus.vehicle.model import RailMotion, build_model, static_equilibrium, step
+from railcosim_fmus.vehicle.parameters import VehicleParameters
 
-from fmus.vehicle.model import RailMotion, build_model, static_equilibrium, step
-from fmus.vehicle.parameters import VehicleParameters
 from railcosim.build.fmubuild import PROJECT_FMUS, build_fmu, validate
 
 N = 2
@@ -151,8 +151,10 @@ def test_model_description_declares_the_interface(vehicle_fmu):
         assert variable.unit and variable.description, variable.name
     with zipfile.ZipFile(vehicle_fmu) as archive:
         names = set(archive.namelist())
-    assert {"resources/fmus/vehicle/model.py", "resources/railcosim_vehicle_fmu.py"} <= names
-    assert "resources/fmus/__init__.py" not in names  # fmus stays a namespace package
+    assert {"resources/railcosim_fmus/vehicle/model.py",
+            "resources/railcosim_vehicle_fmu.py"} <= names
+    # railcosim_fmus stays a namespace package
+    assert "resources/railcosim_fmus/__init__.py" not in names
 
 
 # ------------------------------------------------------------------ behaviour
@@ -330,7 +332,7 @@ def test_single_wheel_variant_builds_valid_and_starts_static(tmp_path):
 PROBE_SCRIPT = '''
 from pythonfmu import Fmi2Causality, Fmi2Slave, Real
 
-from fmus.probe_physics import double
+from railcosim_fmus.probe_physics import double
 
 
 class RailcosimProbe(Fmi2Slave):
@@ -351,7 +353,8 @@ class RailcosimProbe(Fmi2Slave):
 CLEAN_PROCESS = '''
 import importlib.util, json, shutil, sys
 sys.path.append(sys.argv[1])  # site-packages only: no railcosim, no source tree
-assert importlib.util.find_spec("fmus") is None and importlib.util.find_spec("railcosim") is None
+assert importlib.util.find_spec("railcosim_fmus") is None
+assert importlib.util.find_spec("railcosim") is None
 from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
@@ -378,14 +381,14 @@ for k in range(20):
     for fmu in (front, rear, probe):
         fmu.doStep(t, 1e-4)
     t += 1e-4
-import fmus
+import railcosim_fmus
 print(json.dumps({
     "front": front.getReal(forces), "rear": rear.getReal(forces),
     "rear_wheel": rear.getReal([vr["wheel[1].z"]])[0],
     "front_wheel": front.getReal([vr["wheel[1].z"]])[0],
     "probe": probe.getReal([pr["y"]])[0],
-    "vehicle_module": sys.modules["fmus.vehicle.model"].__file__,
-    "probe_module": sys.modules["fmus.probe_physics"].__file__,
+    "vehicle_module": sys.modules["railcosim_fmus.vehicle.model"].__file__,
+    "probe_module": sys.modules["railcosim_fmus.probe_physics"].__file__,
     "front_dir": str(front_dir), "probe_dir": str(probe_dir),
 }))
 for fmu in (front, rear, probe):
@@ -405,16 +408,16 @@ def test_packed_fmus_run_without_railcosim_and_share_one_process(
     vehicle_fmu, tmp_path, monkeypatch
 ):
     # A second, different project-style FMU built with the same build function: its physics
-    # lives in another portion of the fmus namespace.
+    # lives in another portion of the railcosim_fmus namespace.
     source = tmp_path / "probe_src"
-    (source / "fmus" / "probe_physics").mkdir(parents=True)
-    (source / "fmus" / "probe_physics" / "__init__.py").write_text(
+    (source / "railcosim_fmus" / "probe_physics").mkdir(parents=True)
+    (source / "railcosim_fmus" / "probe_physics" / "__init__.py").write_text(
         "def double(x):\n    return 2.0 * x\n"
     )
     (source / "railcosim_probe_fmu.py").write_text(textwrap.dedent(PROBE_SCRIPT))
     monkeypatch.syspath_prepend(str(source))
     probe = build_fmu(source / "railcosim_probe_fmu.py", tmp_path / "out",
-                      packages=["fmus.probe_physics"])
+                      packages=["railcosim_fmus.probe_physics"])
     assert validate(probe) == []
     assert "railcosim_probe_fmu" not in sys.modules  # the build leaves no module behind
 

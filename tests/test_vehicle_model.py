@@ -1,4 +1,5 @@
-"""Tests of the pure vehicle model (fmus.vehicle): Hertz constant, statics, dynamics, contact."""
+"""Tests of the pure vehicle model (railcosim_fmus.vehicle): Hertz constant, statics, dynamics,
+contact."""
 
 from __future__ import annotations
 
@@ -7,10 +8,8 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy import integrate, linalg, optimize
-
-from fmus.vehicle.contact import combined_modulus, hertz_constant, hertz_contact
-from fmus.vehicle.model import (
+from railcosim_fmus.vehicle.contact import combined_modulus, hertz_constant, hertz_contact
+from railcosim_fmus.vehicle.model import (
     IntegratorSettings,
     RailMotion,
     VehicleState,
@@ -19,11 +18,12 @@ from fmus.vehicle.model import (
     static_equilibrium,
     step,
 )
-from fmus.vehicle.parameters import (
+from railcosim_fmus.vehicle.parameters import (
     TABLE1_AXLE_LOAD,
     VehicleParameters,
     x2000_parameters,
 )
+from scipy import integrate, linalg, optimize
 
 E_RAIL = 2.1e11
 NU = 0.3
@@ -61,7 +61,8 @@ def response_poles(signal: np.ndarray, dt: float, order: int) -> np.ndarray:
 def bogie_eigenvalues(p: VehicleParameters) -> np.ndarray:
     """Eigenvalues of the linearised bogie (n = 2), assembled by hand from Eq. 1.
 
-    Written out independently of fmus.vehicle.model: frame bounce z, pitch theta (front down),
+    Written out independently of railcosim_fmus.vehicle.model: frame bounce z, pitch theta
+    (front down),
     wheels z1 (front, at +a) and z2 (rear, at -a), suspension compressions
     e1 = z + a theta - z1, e2 = z - a theta - z2, contact springs k_H to a rigid rail.
     """

@@ -45,9 +45,10 @@ fmi2GetFMUstate saves the mode with the core's snapshot, fmi2SetFMUstate restore
 saved while stepping can be restored after fmi2Terminate and stepping goes on); restoring
 something that is not a state of this FMU is refused and changes nothing.
 
-Versioning: ``railcosim.build.fmubuild`` packs this package under ``fmus.fmi_adapter_<fingerprint>``
-(a hash of its source) and points the packed imports there, so two FMUs built from different
-versions of the glue each run their own in one process; :func:`attach` logs the module name.
+Versioning: ``railcosim.build.fmubuild`` packs this package under
+``railcosim_fmus.fmi_adapter_<fingerprint>`` (a hash of its source) and points the packed imports
+there, so two FMUs built from different versions of the glue each run their own in one process;
+:func:`attach` logs the module name.
 """
 
 from __future__ import annotations
@@ -64,8 +65,8 @@ from pythonfmu.enums import Fmi2Status
 from .spec import VariableSpec
 
 ADAPTER_NAME = __name__.rpartition(".")[0]
-"""Module name of this adapter copy: ``fmus.fmi_adapter`` in the source tree,
-``fmus.fmi_adapter_<fingerprint>`` inside a built FMU."""
+"""Module name of this adapter copy: ``railcosim_fmus.fmi_adapter`` in the source tree,
+``railcosim_fmus.fmi_adapter_<fingerprint>`` inside a built FMU."""
 
 
 class Mode(Enum):

@@ -1,6 +1,6 @@
 """FMI variable description and time tolerance shared by the FMU cores (no FMI import here).
 
-Part of the versioned adapter package: see :mod:`fmus.fmi_adapter`.
+Part of the versioned adapter package: see :mod:`railcosim_fmus.fmi_adapter`.
 """
 
 from __future__ import annotations

@@ -11,7 +11,7 @@ in compression), for contact i = 1..n:
   END of the coming communication step, t + H (the project master's convention, as for the
   vehicle FMU). The values at t are those of the previous step (kept in the state); within the
   step both are taken linear in time between the two, and the modal equations (Eq. 14) are
-  updated exactly for that input shape (:mod:`fmus.track_ground.dynamics`);
+  updated exactly for that input shape (:mod:`railcosim_fmus.track_ground.dynamics`);
 * outputs ``contact[i].rail_z`` (m) = rail deflection under the wheel + irregularity there
   (Eq. 16) and ``contact[i].rail_vz`` (m/s) = its total time derivative following the wheel
   (Eqs. 17 and 21: d(deflection)/dt + v dz_irr/dx, with v the contact's speed over the last
@@ -25,8 +25,8 @@ deflection under the contact forces set so far, at the positions set so far; lea
 initialisation mode fixes that static state as the initial state (no drop transient). After
 initialisation, setting inputs changes no output before the next fmi2DoStep.
 
-The modal model comes from the on-disk cache of :mod:`fmus.track_ground.cache` (computed and
-stored on first use: for the paper's 100-bay track that takes about a minute; ``railcosim
+The modal model comes from the on-disk cache of :mod:`railcosim_fmus.track_ground.cache` (computed
+and stored on first use: for the paper's 100-bay track that takes about a minute; ``railcosim
 track-cache`` precomputes it). A step that cannot be completed (contact off the track or off
 the irregularity profile, non-finite inputs, wrong communication point) leaves the state
 untouched and returns a reason, which the FMU reports as fmi2Discard. Snapshots for
@@ -44,8 +44,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
+from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
 
 from .cache import cache_dir, cache_key, load_or_reduce
 from .dynamics import MovingLoadTrack, TrackOutputs, TrackState
@@ -241,7 +240,7 @@ def load_modal_model(params: TrackParameters, modal: ModalParameters,
                      log: Callable[[str], None] | None = None) -> ModalModel:
     """The modal model from the cache, reduced and stored first if it is not there.
 
-    ``directory``: cache folder ('' or None: :func:`fmus.track_ground.cache.cache_dir`).
+    ``directory``: cache folder ('' or None: :func:`railcosim_fmus.track_ground.cache.cache_dir`).
     ``log`` receives one line saying where the model came from and how long it took.
     """
     folder = Path(directory) if directory else cache_dir()

@@ -7,8 +7,8 @@ deflection under the wheel; under a wheel moving at speed ``v`` its time derivat
 Eq. (21): ``dz/dt = dz/dx * v`` and ``d2z/dt2 = d2z/dx2 * v**2``.
 
 Why this lives here and not in ``railcosim.irregularity``: the track FMU packs the package
-``fmus.track_ground`` into its resources and must run where railcosim is not installed, while
-``railcosim`` is a regular package that the FMU must not shadow with a partial copy. So the
+``railcosim_fmus.track_ground`` into its resources and must run where railcosim is not installed,
+while ``railcosim`` is a regular package that the FMU must not shadow with a partial copy. So the
 part the FMU needs is defined once, here, and ``railcosim.irregularity`` (spectra, synthesis,
 writing, the default profile) imports and re-exports it: one source of truth.
 """

@@ -1,22 +1,23 @@
 """pythonfmu script of the railcosim track-ground FMU (FMI 2.0 co-simulation).
 
 Thin adapter: every variable and every FMI call is forwarded to
-:class:`fmus.track_ground.fmu_core.TrackFmuCore`. The module name is unique
-(``railcosim_track_fmu``) because pythonfmu imports each FMU script as a top-level module and
-two FMUs whose scripts share a name cannot live in one process.
+:class:`railcosim_fmus.track_ground.fmu_core.TrackFmuCore`. The module name is unique
+(``railcosim_track_fmu``) because pythonfmu imports each FMU script as a top-level module and two
+FMUs whose scripts share a name cannot live in one process.
 
 Imports: pythonfmu puts the FMU's ``resources`` folder first on ``sys.path`` before importing
-this module. The build packs the physics as ``resources/fmus/track_ground`` (``fmus`` is a
-namespace package, so the ``fmus`` folders of several project FMUs merge). All imports are done
-here at import time, so the FMU keeps working if its extracted folder is removed later.
+this module. The build packs the physics as ``resources/railcosim_fmus/track_ground``
+(``railcosim_fmus`` is a namespace package, so the ``railcosim_fmus`` folders of several project
+FMUs merge). All imports are done here at import time, so the FMU keeps working if its extracted
+folder is removed later.
 
 Resources: ``railcosim_track.json`` fixes the number of contacts at build time
 (``{"contact_count": 2}``; 2 if the file is absent) and ``irregularity_default.csv`` is the
 profile used for ``irregularity = 'default'``.
 
-The FMI glue (state machine, guarded getters and setters, discard, state save/restore, what
-status a host sees) is the shared adapter :mod:`fmus.fmi_adapter.glue`, packed into the FMU under a
-versioned name by ``railcosim.build.fmubuild``.
+The FMI glue (state machine, guarded getters and setters, discard, state save/restore, what status
+a host sees) is the shared adapter :mod:`railcosim_fmus.fmi_adapter.glue`, packed into the FMU
+under a versioned name by ``railcosim.build.fmubuild``.
 """
 
 from __future__ import annotations
@@ -26,9 +27,8 @@ from pathlib import Path
 
 from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Status
-
-from fmus.fmi_adapter import glue as adapter
-from fmus.track_ground.fmu_core import DEFAULT_CONTACT_COUNT, TrackFmuCore
+from railcosim_fmus.fmi_adapter import glue as adapter
+from railcosim_fmus.track_ground.fmu_core import DEFAULT_CONTACT_COUNT, TrackFmuCore
 
 CONFIG_FILE = "railcosim_track.json"
 DEFAULT_PROFILE_FILE = "irregularity_default.csv"

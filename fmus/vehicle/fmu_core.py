@@ -11,7 +11,7 @@ for wheel i = 1..n, wheel 1 leading:
   the rail surface under wheel i at the END of the coming communication step, t + H (the
   project master's convention: inputs are set to end-of-step values). Within the step the rail
   follows the cubic Hermite curve from the values at t (the previous step's inputs, kept in
-  the state) to these (see :mod:`fmus.vehicle.model`);
+  the state) to these (see :mod:`railcosim_fmus.vehicle.model`);
 * outputs ``contact[i].x`` (m) and ``contact[i].force`` (N) plus monitors (compression, wheel
   and frame displacement, velocity, acceleration, frame pitch);
 * parameters: ``speed``, ``first_wheel_position`` and the model parameters.
@@ -42,8 +42,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
-
-from fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
+from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
 
 from .model import (
     RailMotion,

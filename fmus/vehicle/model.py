@@ -16,7 +16,7 @@ under wheel i, irregularity included, as the track sends it). Eq. 1 of the paper
 
 with S_i = k_s e_i + c_s e_i' and the contact force F_i = C_H max(delta_i, 0)^(3/2) (Eq. 2): the
 contact is massless and only transmits compression, so a wheel that lifts off carries no force.
-Compression, force and tangent come from :mod:`fmus.vehicle.contact`.
+Compression, force and tangent come from :mod:`railcosim_fmus.vehicle.contact`.
 
 Integration inside a step (why this scheme): classical fourth-order Runge-Kutta with fixed,
 equal internal substeps. The substep is bounded at model assembly by

@@ -21,7 +21,7 @@ Figures the paper omits, with sources:
   e.g. Wikipedia "SJ X2": bogie wheelbase 2,900 mm, locomotive wheel diameter 1,100 mm);
 * rail head crown radius 300 mm of UIC60 / 60E1 (EN 13674-1, profile drawing of 60E1);
 * the wheel tread is taken as straight transversely (conical tread, infinite radius);
-* C_H from Hertz theory with E and nu of Table 1 (see :mod:`fmus.vehicle.contact`):
+* C_H from Hertz theory with E and nu of Table 1 (see :mod:`railcosim_fmus.vehicle.contact`):
   9.88e10 N/m^1.5, linearised stiffness 1.43e9 N/m at 89.5 kN. The empirical fit of Jenkins
   et al. (1974), often quoted in the railway literature as G = 3.86 R**-0.115 * 1e-8 m/N^(2/3)
   with C_H = G**-1.5, gives 1.19e11 N/m^1.5 for R = 0.55 m, i.e. 20 % stiffer than the
@@ -98,7 +98,7 @@ class VehicleParameters:
 
     hertz_constant: float = X2000_HERTZ_CONSTANT
     """Hertz constant C_H (N/m^1.5) of Eq. 2, F = C_H delta^1.5: Hertz theory for a 1.1 m
-    wheel on a UIC60 head (fmus.vehicle.contact), about 9.88e10."""
+    wheel on a UIC60 head (railcosim_fmus.vehicle.contact), about 9.88e10."""
 
     gravity: float = 9.81
     """Acceleration of gravity g (m/s^2)."""
@@ -174,7 +174,7 @@ class VehicleParameters:
     @property
     def contact_law(self) -> ContactLaw:
         """The wheel-rail law of Eq. 2: Hertz, or its tangent at the static wheel load if
-        ``linearised_contact`` (:mod:`fmus.vehicle.contact`)."""
+        ``linearised_contact`` (:mod:`railcosim_fmus.vehicle.contact`)."""
         if self.linearised_contact:
             return LinearisedHertzLaw(self.hertz_constant, self.static_wheel_load)
         return HertzLaw(self.hertz_constant)

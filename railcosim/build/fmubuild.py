@@ -1,7 +1,7 @@
 """Build the project's FMUs with pythonfmu and make their modelDescription.xml valid.
 
 :func:`build_fmu` is generic: it takes a pythonfmu script, the physics packages to pack with it
-(dotted names such as ``"fmus.vehicle"``) and extra resource files, runs pythonfmu's
+(dotted names such as ``"railcosim_fmus.vehicle"``) and extra resource files, runs pythonfmu's
 ``FmuBuilder``, then rewrites ``modelDescription.xml`` so that ``fmpy validate`` reports no
 problem, and finally runs that validation and raises :class:`FmuBuildError` if anything is
 left. :data:`PROJECT_FMUS` names the FMUs of the project; adding an FMU is one entry there.
@@ -9,23 +9,25 @@ left. :data:`PROJECT_FMUS` names the FMUs of the project; adding an FMU is one e
 Runtime import design (why the packages are packed the way they are). pythonfmu's C layer
 inserts the FMU's ``resources`` folder at the front of ``sys.path`` and imports the script
 (named in ``resources/slavemodule.txt``) as a top-level module. The physics is therefore packed
-under its full dotted path, e.g. ``resources/fmus/vehicle/*.py``, and the script imports
-``fmus.vehicle...`` exactly as the source tree does. ``fmus`` is a namespace package (no
-``__init__.py``, which this module refuses to pack): Python merges every ``fmus`` folder on
-``sys.path``, so the physics is found whether railcosim is installed in the host Python or only
-the packed resources exist, and the resources of two project FMUs loaded in one process
-combine (``fmus.vehicle`` from one, ``fmus.track_ground`` from the other). The first copy of a
-module imported in a process is the one used. Script module names must be unique per FMU
+under its full dotted path, e.g. ``resources/railcosim_fmus/vehicle/*.py``, and the script imports
+``railcosim_fmus.vehicle...`` exactly as the source tree does. ``railcosim_fmus`` (the folder
+``fmus/`` of the source tree) is a namespace package (no ``__init__.py``, which this module
+refuses to pack): Python merges every ``railcosim_fmus`` folder on ``sys.path``, so the physics
+is found whether railcosim is installed in the host Python or only the packed resources exist,
+and the resources of two project FMUs loaded in one process combine (``railcosim_fmus.vehicle``
+from one, ``railcosim_fmus.track_ground`` from the other). The first copy of a module imported
+in a process is the one used. Script module names must be unique per FMU
 (``railcosim_<name>_fmu``) because ``sys.modules`` is shared.
 
-The shared FMI adapter (:data:`ADAPTER_PACKAGE`, ``fmus.fmi_adapter``) is packed into every FMU
-whose script or packages import it, and because it is shared by FMUs that may be built at
-different times, first-copy-wins would let one FMU run another's glue. It is therefore packed
-under a versioned name, ``fmus/fmi_adapter_<fingerprint>`` (:func:`adapter_fingerprint`: a hash
-of the package's source files), and every ``fmus.fmi_adapter`` in the packed script and packages
-is rewritten to that name. Two FMUs with the same adapter share one copy; two FMUs built from
-different adapter sources import two different modules. The source tree keeps the plain name,
-so the cores and scripts run unchanged outside an FMU.
+The shared FMI adapter (:data:`ADAPTER_PACKAGE`, ``railcosim_fmus.fmi_adapter``) is packed into
+every FMU whose script or packages import it, and because it is shared by FMUs that may be built at
+different times, first-copy-wins would let one FMU run another's glue. It is therefore packed under
+a versioned name, ``resources/railcosim_fmus/fmi_adapter_<fingerprint>``
+(:func:`adapter_fingerprint`: a hash of the package's source files), and every
+``railcosim_fmus.fmi_adapter`` in the packed script and packages is rewritten to that name. Two
+FMUs with the same adapter share one copy; two FMUs built from different adapter sources import two
+different modules. The source tree keeps the plain name, so the cores and scripts run unchanged
+outside an FMU.
 
 Units: pythonfmu writes no units. A script's slave may expose ``variable_units`` (a mapping from
 variable name to unit string, e.g. ``"m/s2"``); this module writes each into the variable's
@@ -68,15 +70,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from xml.etree import ElementTree
 
-from fmus.common.errors import RailcosimError
+from railcosim_fmus.common.errors import RailcosimError
 
 MODEL_DESCRIPTION = "modelDescription.xml"
 
 INPUT_ANNOTATION_TOOL = "railcosim"
 """Tool name of the vendor annotation that declares the FMU's input convention (read by
-``orchestrator.fmu.declared_input_convention``)."""
+``railcosim_orchestrator.fmu.declared_input_convention``)."""
 
-ADAPTER_PACKAGE = "fmus.fmi_adapter"
+ADAPTER_PACKAGE = "railcosim_fmus.fmi_adapter"
 """Dotted name of the shared FMI adapter in the source tree (packed under a versioned name)."""
 
 _ADAPTER_REFERENCE = re.compile(r"\b" + re.escape(ADAPTER_PACKAGE) + r"\b")
@@ -121,11 +123,11 @@ class FmuSpec:
     """How to build one FMU of the project."""
 
     script_package: str
-    """Dotted package holding the pythonfmu script, e.g. ``"fmus.vehicle"``."""
+    """Dotted package holding the pythonfmu script, e.g. ``"railcosim_fmus.vehicle"``."""
     script_name: str
     """File name of the script in that package; its stem must be unique per FMU."""
     packages: tuple[str, ...]
-    """Dotted packages packed into the resources, e.g. ``("fmus.vehicle",)``."""
+    """Dotted packages packed into the resources, e.g. ``("railcosim_fmus.vehicle",)``."""
     resource_files: Mapping[str, str | Path] = field(default_factory=dict)
     """Extra files at the top of the resources folder: name -> text content, or the Path of a
     file to copy (data files of another package, e.g. the default irregularity profile)."""
@@ -138,15 +140,15 @@ _DATA = Path(__file__).parents[1] / "data"  # railcosim/data
 
 PROJECT_FMUS: dict[str, FmuSpec] = {
     "vehicle": FmuSpec(
-        "fmus.vehicle",
+        "railcosim_fmus.vehicle",
         "railcosim_vehicle_fmu.py",
-        ("fmus.vehicle", "fmus.common"),
+        ("railcosim_fmus.vehicle", "railcosim_fmus.common"),
         {"railcosim_vehicle.json": json.dumps({"wheelset_count": 2})},
     ),
     "track_ground": FmuSpec(
-        "fmus.track_ground",
+        "railcosim_fmus.track_ground",
         "railcosim_track_fmu.py",
-        ("fmus.track_ground", "fmus.common"),
+        ("railcosim_fmus.track_ground", "railcosim_fmus.common"),
         {
             "railcosim_track.json": json.dumps({"contact_count": 2}),
             "irregularity_default.csv": _DATA / "irregularity_default.csv",
@@ -195,11 +197,11 @@ def build_fmu(
         can_get_and_set_fmu_state: value of the CoSimulation capability flag; the script must
             then really support state save/restore.
         adapter: folder of the FMI adapter package to pack if the script or a package imports
-            ``fmus.fmi_adapter`` (default: the installed one); tests pass another version.
+            ``railcosim_fmus.fmi_adapter`` (default: the installed one); tests pass another version.
         input_convention: how the FMU uses its inputs over a step, declared to masters as the
             vendor annotation ``<Tool name="railcosim"><Inputs convention=.../></Tool>``
-            (``orchestrator.fmu.declared_input_convention``): ``"end-of-step"`` (default: the
-            project's FMUs take end-of-step values and interpolate from the previous step's),
+            (``railcosim_orchestrator.fmu.declared_input_convention``): ``"end-of-step"`` (default:
+            the project's FMUs take end-of-step values and interpolate from the previous step's),
             another input mode of the master, or None to declare nothing (a standard FMU).
 
     Raises:
@@ -207,8 +209,7 @@ def build_fmu(
             ``fmpy validate`` (every problem is listed).
     """
     from pythonfmu import FmuBuilder
-
-    from orchestrator.settings import INPUT_MODES
+    from railcosim_orchestrator.settings import INPUT_MODES
 
     if input_convention is not None and input_convention not in INPUT_MODES:
         raise FmuBuildError(f"input_convention = {input_convention!r}: must be one of "
@@ -240,8 +241,9 @@ def build_fmu(
                 target.write_text(content)
             project_files.append(target)
         versioned = _stage_adapter(staged_script, resources, adapter)
-        if versioned is not None and resources / "fmus" not in project_files:
-            project_files.append(resources / "fmus")
+        namespace = resources / ADAPTER_PACKAGE.split(".")[0]
+        if versioned is not None and namespace not in project_files:
+            project_files.append(namespace)
 
         built_dir = temp_dir / "built"
         saved_path = list(sys.path)

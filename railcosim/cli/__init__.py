@@ -6,8 +6,8 @@ from __future__ import annotations
 from typing import Any
 
 import click
+from railcosim_fmus.common.errors import RailcosimError
 
-from fmus.common.errors import RailcosimError
 from railcosim.cli.build import build
 from railcosim.cli.cosim import cosim
 from railcosim.cli.receptance import receptance
@@ -20,8 +20,8 @@ from railcosim.cli.track_cache import track_cache
 class ReportingGroup(click.Group):
     """The command group with the one error handler of the command line.
 
-    Any :class:`~fmus.common.errors.RailcosimError` (bad input, a run that cannot go on; see
-    :mod:`railcosim.errors`) and any ``OSError`` (a file that cannot be read or written) is
+    Any :class:`~railcosim_fmus.common.errors.RailcosimError` (bad input, a run that cannot go on;
+    see :mod:`railcosim.errors`) and any ``OSError`` (a file that cannot be read or written) is
     reported as ``Error: <message>`` with exit code 1; every other exception is a bug and keeps
     its traceback. Library code raises and never exits (nor prints).
     """

@@ -1,7 +1,7 @@
 """`railcosim cosim CASE.toml`: run a coupled simulation from a case file.
 
-Thin front end: the work is done by `orchestrator.case.load_case` and
-`orchestrator.api.run_case`; their errors are reported by the command group.
+Thin front end: the work is done by `railcosim_orchestrator.case.load_case` and
+`railcosim_orchestrator.api.run_case`; their errors are reported by the command group.
 """
 
 from __future__ import annotations
@@ -20,8 +20,8 @@ import click
               help="Show a progress bar (default: [output].progress of the case).")
 def cosim(case_file: Path, output_dir: Path | None, progress: bool | None) -> None:
     """Run the coupled FMUs described in CASE_FILE (TOML)."""
-    from orchestrator.api import run_case
-    from orchestrator.case import load_case
+    from railcosim_orchestrator.api import run_case
+    from railcosim_orchestrator.case import load_case
 
     case = load_case(case_file)
     if output_dir is None and case.output_dir is None:

@@ -30,8 +30,8 @@ def receptance(subsoil: str, bays: int, sleeper: int | None, fmin: float, fmax: 
     """Point and transfer receptance of the rail above a sleeper and at midspan (CSV files
     with columns f, re, im, abs in Hz and m/N)."""
     import numpy as np
+    from railcosim_fmus.track_ground import MeshParameters, TrackParameters
 
-    from fmus.track_ground import MeshParameters, TrackParameters
     from railcosim.study.receptance_tables import (
         compute_receptances,
         standard_points,

@@ -1,6 +1,6 @@
 """``railcosim ssp``: write a case as SSP / OSP system structure files, and run an SSP.
 
-Thin front end of :mod:`orchestrator.ssp`; errors are reported by the command group.
+Thin front end of :mod:`railcosim_orchestrator.ssp`; errors are reported by the command group.
 """
 
 from __future__ import annotations
@@ -34,8 +34,8 @@ def ssp() -> None:
 def export(case_file: Path, output: Path | None, osp_dir: Path | None, fixed_step: float
            ) -> None:
     """Write the coupled system of CASE_FILE (TOML) as an SSP archive."""
-    from orchestrator.case import load_case
-    from orchestrator.ssp import describe_case, write_osp, write_ssp
+    from railcosim_orchestrator.case import load_case
+    from railcosim_orchestrator.ssp import describe_case, write_osp, write_ssp
 
     system = describe_case(load_case(case_file), name=case_file.stem)
     target = output if output is not None else case_file.with_suffix(".ssp")
@@ -55,7 +55,7 @@ def export(case_file: Path, output: Path | None, osp_dir: Path | None, fixed_ste
 def run(ssp_file: Path, output_dir: Path | None, max_step: float | None, progress: bool
         ) -> None:
     """Run SSP_FILE with the project's strong-coupling master."""
-    from orchestrator.ssp import run_ssp
+    from railcosim_orchestrator.ssp import run_ssp
 
     if output_dir is None:
         output_dir = ssp_file.resolve().parent / f"{ssp_file.stem}_results"

@@ -1,8 +1,8 @@
 """``railcosim track-cache``: precompute the track FMU's modal models into the modal cache.
 
 The track FMU loads its reduced modal model from the cache of
-:mod:`fmus.track_ground.cache` and reduces it on a miss, which for the paper's 100-bay track
-takes about a minute in the first fmi2ExitInitializationMode (or first output read in
+:mod:`railcosim_fmus.track_ground.cache` and reduces it on a miss, which for the paper's 100-bay
+track takes about a minute in the first fmi2ExitInitializationMode (or first output read in
 initialisation mode). This command does that work ahead, for the same parameter names and
 values the FMU takes, so that the first simulation starts at once.
 """
@@ -15,8 +15,8 @@ import click
 
 
 def _parse_settings(settings: tuple[str, ...]) -> dict[str, object]:
-    from fmus.track_ground.fmu_core import MODEL_PARAMETER_NAMES as model_keys
-    from fmus.track_ground.fmu_core import STUDY_PARAMETERS
+    from railcosim_fmus.track_ground.fmu_core import MODEL_PARAMETER_NAMES as model_keys
+    from railcosim_fmus.track_ground.fmu_core import STUDY_PARAMETERS
 
     kinds = {p.name: p.type for p in STUDY_PARAMETERS}
     values: dict[str, object] = {}
@@ -56,7 +56,7 @@ def track_cache(subsoils: tuple[str, ...], bays: int, settings: tuple[str, ...],
                 cache_dir: Path | None) -> None:
     """Reduce the track-ground model for the track FMU's parameters and store it in the cache
     (a model already there is only loaded)."""
-    from fmus.track_ground.fmu_core import load_modal_model, model_parameters
+    from railcosim_fmus.track_ground.fmu_core import load_modal_model, model_parameters
 
     extra = _parse_settings(settings)
     for subsoil in dict.fromkeys(subsoils):

@@ -11,7 +11,7 @@ from __future__ import annotations
 import copy
 from typing import Any
 
-from orchestrator.errors import CaseError
+from railcosim_orchestrator.errors import CaseError
 
 from .merge import merge_defaults
 

@@ -1,10 +1,10 @@
 """Loading a case of ``railcosim run``: the orchestrator's TOML case format plus the paper's
 defaults, completed and validated.
 
-A railcosim case is an ordinary co-simulation case (``orchestrator.case``: ``[simulation]``,
-``[step]``, ``[coupling]``, ``[[fmu]]``, ``[output]``) in which anything left out takes the
-value of the default paper case (Section 4 of the seed paper: an X2000 bogie at 200 km/h over
-100 sleeper bays on stiff subsoil with the default irregularity, probes at sleeper 30):
+A railcosim case is an ordinary co-simulation case (``railcosim_orchestrator.case``:
+``[simulation]``, ``[step]``, ``[coupling]``, ``[[fmu]]``, ``[output]``) in which anything left out
+takes the value of the default paper case (Section 4 of the seed paper: an X2000 bogie at 200 km/h
+over 100 sleeper bays on stiff subsoil with the default irregularity, probes at sleeper 30):
 
 * tables are merged key by key over the default case; arrays (``variables``, ``interface``,
   ``[[coupling.tolerance]]``) replace the default's;
@@ -23,7 +23,7 @@ The result of the merge is a complete orchestrator case: :func:`load_run_case` w
 the results folder (``case.toml``), where ``railcosim cosim`` and ``railcosim reference``
 take it as it is.
 
-Validation, with every problem reported at once as ``orchestrator.errors.CaseError``:
+Validation, with every problem reported at once as ``railcosim_orchestrator.errors.CaseError``:
 
 1. keys, types of the case tables and missing files: the orchestrator's case loader;
 2. names and types of the FMU parameters: against the FMU's own modelDescription.xml;
@@ -47,8 +47,9 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from orchestrator.case import Case, parse_case
-from orchestrator.errors import CaseError
+from railcosim_orchestrator.case import Case, parse_case
+from railcosim_orchestrator.errors import CaseError
+
 from railcosim.build.project_fmus import FMU_INSTANCE_NAMES, ensure_project_fmus
 
 from .builtin import BUILTIN_CASES, DEFAULT_CASE, PAPER_SPEED, REQUIRED_RECORDS, builtin_case_data
@@ -108,7 +109,7 @@ class RunCase:
         name: the built-in name or the case file's stem.
         source: the case file, or 'built-in'.
         data: the complete case as run (orchestrator format, absolute FMU paths).
-        cosim: the orchestrator's case (``orchestrator.case.Case``).
+        cosim: the orchestrator's case (``railcosim_orchestrator.case.Case``).
         problem: the physics of the run as the reference solvers see it
             (``railcosim.reference.case.ReferenceCase``: vehicle and track parameters, speed,
             irregularity, probes, instance names).
@@ -202,9 +203,13 @@ def _isolated_value_problems(case: Case, values: Mapping[str, Mapping[str, objec
     their defaults), through the FMU cores: the cores stop at the first bad field, and a case
     with several should hear of all of them. Returns the values that passed."""
     from fmpy import read_model_description
+    from railcosim_fmus.track_ground.fmu_core import (
+        MODEL_PARAMETER_NAMES,
+        TrackFmuCore,
+        model_parameters,
+    )
+    from railcosim_fmus.vehicle.fmu_core import VehicleFmuCore
 
-    from fmus.track_ground.fmu_core import MODEL_PARAMETER_NAMES, TrackFmuCore, model_parameters
-    from fmus.vehicle.fmu_core import VehicleFmuCore
     from railcosim.reference.case import TRACK_MODEL_NAME, VEHICLE_MODEL_NAME
 
     good = {name: dict(v) for name, v in values.items()}

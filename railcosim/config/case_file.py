@@ -14,8 +14,8 @@ from .toml_writer import comment_lines, emit_table
 def case_file_text(name: str = DEFAULT_CASE) -> str:
     """A complete, commented case file for the built-in case ``name``: every parameter of both
     FMUs with its value, unit and meaning (taken from the FMU cores' variable tables)."""
-    from fmus.track_ground.fmu_core import TrackFmuCore
-    from fmus.vehicle.fmu_core import VehicleFmuCore
+    from railcosim_fmus.track_ground.fmu_core import TrackFmuCore
+    from railcosim_fmus.vehicle.fmu_core import VehicleFmuCore
 
     data = builtin_case_data(name)
     complete_case(data, Path.cwd())
@@ -45,7 +45,7 @@ def case_file_text(name: str = DEFAULT_CASE) -> str:
 
 def _run_geometry(data: Mapping[str, Any]) -> str:
     """One sentence on where the wheels run in a complete built-in case."""
-    from fmus.track_ground.fmu_core import model_parameters
+    from railcosim_fmus.track_ground.fmu_core import model_parameters
 
     entries = {entry["name"]: entry["parameters"] for entry in data["fmu"]}
     track, vehicle = entries["track"], entries["vehicle"]

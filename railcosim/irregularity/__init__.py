@@ -1,7 +1,7 @@
 """Vertical track irregularities (longitudinal level): spectra, synthesis, import, evaluation.
 
 The public API of :mod:`railcosim.irregularity.profiles`; the part the track FMU evaluates
-(profile, CSV reader) is defined in :mod:`fmus.track_ground.profile` and re-exported.
+(profile, CSV reader) is defined in :mod:`railcosim_fmus.track_ground.profile` and re-exported.
 """
 
 from .profiles import (  # noqa: F401

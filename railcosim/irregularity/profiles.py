@@ -39,11 +39,10 @@ from pathlib import Path
 from typing import Any, Protocol
 
 import numpy as np
-from scipy import integrate, interpolate, signal
 
 # Defined once in the track FMU's package (which must run without railcosim installed) and
 # re-exported here; see that module's docstring.
-from fmus.track_ground.profile import (
+from railcosim_fmus.track_ground.profile import (
     METADATA_PREFIX,
     IrregularityProfile,
     ProfileFileError,
@@ -54,6 +53,7 @@ from fmus.track_ground.profile import (
     invalid_value,
     read_profile_csv,
 )
+from scipy import integrate, interpolate, signal
 
 __all__ = [
     "FRA_VERTICAL_ROUGHNESS",
@@ -363,7 +363,7 @@ def band_variance(
 
 # ---------------------------------------------------------------------------------------------
 # Profiles (the profile type, the CSV reader and the C2 evaluation are in
-# fmus.track_ground.profile, imported above)
+# railcosim_fmus.track_ground.profile, imported above)
 # ---------------------------------------------------------------------------------------------
 
 

@@ -25,8 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from fmus.common.errors import ParameterError
+from railcosim_fmus.common.errors import ParameterError
 
 from .case import CaseDefinitionError, ProbePoints, RailSurface, ReferenceCase, case_from_cosim
 
@@ -53,7 +52,7 @@ class ReferenceRun:
 
     Attributes:
         method: 'monolithic' or 'unreduced'.
-        result: ``orchestrator.recording.Result`` with the co-simulation's column names
+        result: ``railcosim_orchestrator.recording.Result`` with the co-simulation's column names
             (``run['vehicle.contact[1].force']`` is a shortcut to it).
         snapshots: every output quantity at each output time (``outputs.Snapshot``).
         skipped: requested records the reference solvers cannot compute.
@@ -97,8 +96,9 @@ def solve_unreduced(case: ReferenceCase, settings=None, system=None, output_dir=
 
 
 def load_reference_case(path: str | Path) -> ReferenceCase:
-    """The reference problem of a co-simulation case file (TOML, ``orchestrator.case``)."""
-    from orchestrator.case import load_case
+    """The reference problem of a co-simulation case file (TOML, see
+    ``railcosim_orchestrator.case``)."""
+    from railcosim_orchestrator.case import load_case
 
     return case_from_cosim(load_case(path), str(path))
 
@@ -111,7 +111,7 @@ def run_reference(case_file: str | Path, method: str = "monolithic",
     ``_<method>``, else to ``<case>_<method>`` next to the case file: results.csv, steps.csv
     and results.mat with the co-simulation's column names.
     """
-    from orchestrator.case import load_case
+    from railcosim_orchestrator.case import load_case
 
     if method not in METHODS:
         raise ParameterError(f"method = {method!r}: must be one of {', '.join(METHODS)}")

@@ -4,8 +4,8 @@ A :class:`ReferenceCase` holds the physics (vehicle and track-ground parameters,
 position, rail irregularity, probe points) and the time span with its output grid. It is built
 either directly in Python or from a co-simulation case file (:func:`case_from_cosim`), in
 which case the parameters are read exactly the way the two FMUs read them: the FMU cores
-(``fmus.vehicle.fmu_core``, ``fmus.track_ground.fmu_core``) are instantiated in-process, the
-case's parameter values are set through their own variable setters, and the physics
+(``railcosim_fmus.vehicle.fmu_core``, ``railcosim_fmus.track_ground.fmu_core``) are instantiated
+in-process, the case's parameter values are set through their own variable setters, and the physics
 parameters, the modal model and the irregularity come out of the cores. A reference run of a
 case file therefore solves the problem the co-simulation of the same file solves, with no
 second copy of the parameter mapping.
@@ -30,12 +30,11 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-
-from fmus.common.errors import RailcosimError
-from fmus.track_ground.modal import ModalParameters
-from fmus.track_ground.parameters import TrackParameters
-from fmus.track_ground.profile import SmoothProfile, read_profile_csv
-from fmus.vehicle.parameters import VehicleParameters
+from railcosim_fmus.common.errors import RailcosimError
+from railcosim_fmus.track_ground.modal import ModalParameters
+from railcosim_fmus.track_ground.parameters import TrackParameters
+from railcosim_fmus.track_ground.profile import SmoothProfile, read_profile_csv
+from railcosim_fmus.vehicle.parameters import VehicleParameters
 
 __all__ = [
     "CaseDefinitionError",
@@ -66,7 +65,8 @@ class RailSurface:
     positive downward), as the track FMU evaluates it (Eqs. 16, 21). No profile: zero."""
 
     profile: SmoothProfile | None = None
-    """C2 spline of the profile (``fmus.track_ground.profile``), or None for a smooth rail."""
+    """C2 spline of the profile (``railcosim_fmus.track_ground.profile``), or None for a smooth
+    rail."""
     offset: float = 0.0
     """Profile distance at track position x = 0 (m)."""
     scale: float = 1.0
@@ -122,8 +122,9 @@ class ReferenceCase:
     """One coupled vehicle-track-ground problem and its output grid (SI units).
 
     Attributes:
-        vehicle: bogie parameters (``fmus.vehicle.parameters``), Table 1 split to one rail.
-        track: track-ground parameters (``fmus.track_ground.parameters``).
+        vehicle: bogie parameters (``railcosim_fmus.vehicle.parameters``), Table 1 split to
+            one rail.
+        track: track-ground parameters (``railcosim_fmus.track_ground.parameters``).
         modal: modal reduction settings (used by the modal reference; the unreduced reference
             ignores them).
         speed: constant train speed v (m/s).
@@ -139,7 +140,7 @@ class ReferenceCase:
             decides the order of the interface columns, as in the co-simulation's results.
         records: extra output names ('instance.variable') to write besides the interface.
         cache_directory: folder of the modal cache (None: the default of
-            ``fmus.track_ground.cache``).
+            ``railcosim_fmus.track_ground.cache``).
     """
 
     vehicle: VehicleParameters
@@ -277,7 +278,7 @@ def _apply(core_variables: list, values: Mapping[str, object], fmu: str,
 
 
 def case_from_cosim(cosim_case: Any, source: str = "case") -> ReferenceCase:
-    """The reference problem of a co-simulation case (``orchestrator.case.Case``).
+    """The reference problem of a co-simulation case (``railcosim_orchestrator.case.Case``).
 
     The vehicle and track FMUs are recognised by their modelName (``railcosim_vehicle``,
     ``railcosim_track``); their structural sizes (wheels, contacts) are read from their
@@ -287,8 +288,8 @@ def case_from_cosim(cosim_case: Any, source: str = "case") -> ReferenceCase:
     every step, and runs at max_step unless it has to shrink it). Every problem found is
     reported at once (:class:`CaseDefinitionError`).
     """
-    from fmus.track_ground.fmu_core import TrackFmuCore
-    from fmus.vehicle.fmu_core import VehicleFmuCore
+    from railcosim_fmus.track_ground.fmu_core import TrackFmuCore
+    from railcosim_fmus.vehicle.fmu_core import VehicleFmuCore
 
     problems: list[str] = []
     roles: dict[str, tuple[str, Any]] = {}
@@ -332,7 +333,7 @@ def case_from_cosim(cosim_case: Any, source: str = "case") -> ReferenceCase:
         vehicle = vehicle_core.parameters()
     except ValueError as error:
         raise CaseDefinitionError([f"FMU '{vehicle_name}': {error}"], source) from None
-    from fmus.track_ground.fmu_core import MODEL_PARAMETER_NAMES, model_parameters
+    from railcosim_fmus.track_ground.fmu_core import MODEL_PARAMETER_NAMES, model_parameters
 
     model_values = {k: v for k, v in track_values.items() if k in MODEL_PARAMETER_NAMES}
     try:
@@ -367,7 +368,7 @@ def _surface_of(track_values: Mapping[str, Any], default_profile: Path) -> RailS
     """The irregularity exactly as the track FMU core builds it: its own helper reads the
     'irregularity', 'irregularity_offset' and 'irregularity_scale' parameters (so 'none',
     'default' and file paths mean the same here), without loading the modal model."""
-    from fmus.track_ground.fmu_core import _RailSurface
+    from railcosim_fmus.track_ground.fmu_core import _RailSurface
 
     built = _RailSurface(track_values, default_profile)
     return RailSurface(built.profile, built.offset, built.scale)

@@ -1,10 +1,11 @@
 """Pieces both reference solvers share: the vehicle's linear matrices and (re-exported from
-``fmus.track_ground.rail``) vectorised rail interpolation on a modal model.
+``railcosim_fmus.track_ground.rail``) vectorised rail interpolation on a modal model.
 
 Nothing here is a second copy of a model: the vehicle matrices come from
-``fmus.vehicle.model.build_model``; the contact compression, law and force solve are the
-vehicle's own (``fmus.vehicle.contact``); the rail interpolation is the track stepping's own
-(``fmus.track_ground.rail``, tested equal to ``ModalModel.rail_row`` / ``residual_between``).
+``railcosim_fmus.vehicle.model.build_model``; the contact compression, law and force solve are the
+vehicle's own (``railcosim_fmus.vehicle.contact``); the rail interpolation is the track stepping's
+own (``railcosim_fmus.track_ground.rail``, tested equal to ``ModalModel.rail_row`` /
+``residual_between``).
 """
 
 from __future__ import annotations
@@ -12,10 +13,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-
-from fmus.track_ground.rail import ModalRail, RailLocation, locate_on_rail
-from fmus.vehicle.model import build_model
-from fmus.vehicle.parameters import VehicleParameters
+from railcosim_fmus.track_ground.rail import ModalRail, RailLocation, locate_on_rail
+from railcosim_fmus.vehicle.model import build_model
+from railcosim_fmus.vehicle.parameters import VehicleParameters
 
 __all__ = ["VehicleMatrices", "RailLocation", "locate_on_rail", "ModalRail"]
 

@@ -1,6 +1,6 @@
 """The quantities by which the co-simulation and the reference solutions are compared.
 
-Computed from results in the co-simulation's format (``orchestrator.recording.Result``, or
+Computed from results in the co-simulation's format (``railcosim_orchestrator.recording.Result``, or
 anything indexable by column name with a ``time`` array: a ``ReferenceRun`` or a read-back
 ``results.csv``), over the time window after a lead-in (the start from statics is a transient
 of its own):

@@ -45,11 +45,10 @@ import time as wallclock
 from dataclasses import dataclass
 
 import numpy as np
-
-from fmus.common.errors import ParameterError
-from fmus.track_ground.elements import linear_interpolation
-from fmus.track_ground.modal import ModalModel
-from fmus.vehicle.contact import contact_compression, solve_contact_forces
+from railcosim_fmus.common.errors import ParameterError
+from railcosim_fmus.track_ground.elements import linear_interpolation
+from railcosim_fmus.track_ground.modal import ModalModel
+from railcosim_fmus.vehicle.contact import contact_compression, solve_contact_forces
 
 from .case import ReferenceCase, output_times
 from .coupling import ModalRail, VehicleMatrices
@@ -118,7 +117,7 @@ class _State:
 
 def load_model(case: ReferenceCase) -> ModalModel:
     """The modal model of ``case``, from the same cache the track FMU uses."""
-    from fmus.track_ground.fmu_core import load_modal_model
+    from railcosim_fmus.track_ground.fmu_core import load_modal_model
 
     return load_modal_model(case.track, case.modal, case.cache_directory)
 
@@ -164,7 +163,7 @@ class MonolithicSolver:
     def initial_state(self) -> _State:
         """Static equilibrium at start_time: the track deflected under the static wheel loads
         at x_i(t0), every wheel at rest on the deflected rail (as the FMUs initialise)."""
-        from fmus.vehicle.model import build_model, static_equilibrium
+        from railcosim_fmus.vehicle.model import build_model, static_equilibrium
 
         case = self.case
         t0 = case.start_time
@@ -322,7 +321,7 @@ class MonolithicSolver:
     def run(self) -> tuple[list[Snapshot], list, dict[str, float]]:
         """Integrate over the case; returns (snapshots at the output times, per-interval
         StepStats, totals: internal steps, Newton iterations, wall time)."""
-        from orchestrator.master import StepStats
+        from railcosim_orchestrator.master import StepStats
 
         started = wallclock.perf_counter()
         times = output_times(self.case)

@@ -3,7 +3,7 @@
 Both solvers produce one :class:`Snapshot` per output time. Here the snapshots become rows
 whose columns carry the co-simulation's names ('instance.variable' of the two FMUs, e.g.
 ``vehicle.contact[1].force``, ``track.contact[1].rail_z``, ``track.probe.sleeper.az``), and
-are written with the orchestrator's own :class:`orchestrator.recording.Recorder`: the same
+are written with the orchestrator's own :class:`railcosim_orchestrator.recording.Recorder`: the same
 ``results.csv`` / ``steps.csv`` / ``results.mat`` files, so that a co-simulation and a
 reference run of one case file can be compared column by column.
 
@@ -151,7 +151,7 @@ def write_results(table: OutputTable, snapshots: Sequence[Snapshot], step_stats:
                   directory: str | Path | None, write_mat: bool = True):
     """Record the snapshots (and per-interval statistics) with the orchestrator's Recorder;
     returns its ``Result`` (on disk too if ``directory`` is given)."""
-    from orchestrator.recording import Recorder
+    from railcosim_orchestrator.recording import Recorder
 
     recorder = Recorder(directory, write_mat=write_mat)
     recorder.start(table.names)

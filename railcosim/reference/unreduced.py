@@ -32,12 +32,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
-
-from fmus.common.errors import ParameterError
-from fmus.track_ground.assembly import TrackSystem, assemble
-from fmus.track_ground.elements import linear_interpolation
-from fmus.track_ground.rail import rail_shear_ratios
-from fmus.vehicle.contact import contact_compression, solve_contact_forces
+from railcosim_fmus.common.errors import ParameterError
+from railcosim_fmus.track_ground.assembly import TrackSystem, assemble
+from railcosim_fmus.track_ground.elements import linear_interpolation
+from railcosim_fmus.track_ground.rail import rail_shear_ratios
+from railcosim_fmus.vehicle.contact import contact_compression, solve_contact_forces
 
 from .case import ReferenceCase, output_times
 from .coupling import VehicleMatrices, locate_on_rail
@@ -82,7 +81,7 @@ class UnreducedSettings:
 class RailLoads:
     """Consistent rail load vectors N(x)^T and their x-derivatives on the free dofs.
 
-    The same vectors as ``fmus.track_ground.receptance.rail_load_vector`` (tested equal),
+    The same vectors as ``railcosim_fmus.track_ground.receptance.rail_load_vector`` (tested equal),
     kept as 4 (index, value) pairs per point (value 0 at a constrained rail end).
     """
 
@@ -172,7 +171,7 @@ class UnreducedSolver:
 
     def initial_state(self) -> _State:
         """Static equilibrium at start_time under the static wheel loads (as the FMUs start)."""
-        from fmus.vehicle.model import build_model, static_equilibrium
+        from railcosim_fmus.vehicle.model import build_model, static_equilibrium
 
         case = self.case
         x = case.wheel_positions(case.start_time)
@@ -246,7 +245,7 @@ class UnreducedSolver:
 
     def run(self) -> tuple[list[Snapshot], list, dict[str, float]]:
         """Integrate over the case; (snapshots at output times, StepStats, totals)."""
-        from orchestrator.master import StepStats
+        from railcosim_orchestrator.master import StepStats
 
         started = wallclock.perf_counter()
         times = output_times(self.case)

@@ -23,8 +23,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from railcosim_fmus.common.errors import ParameterError
 
-from fmus.common.errors import ParameterError
 from railcosim.study.plots import column_csv, mark_times, new_figure, save_figure
 from railcosim.study.simulate import RunOutput, run_case
 

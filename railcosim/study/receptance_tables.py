@@ -1,7 +1,7 @@
 """Rail receptance tables: compute (modal and unreduced) and write CSV (f, re, im, abs).
 
-The physics is in ``fmus.track_ground.receptance``; this module adds the choice of points and
-the file output used by ``railcosim receptance``.
+The physics is in ``railcosim_fmus.track_ground.receptance``; this module adds the choice of points
+and the file output used by ``railcosim receptance``.
 """
 
 from __future__ import annotations
@@ -10,12 +10,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-
-from fmus.common.errors import ParameterError
-from fmus.track_ground import TrackParameters, assemble
-from fmus.track_ground.cache import load_or_reduce
-from fmus.track_ground.modal import ModalParameters
-from fmus.track_ground.receptance import (
+from railcosim_fmus.common.errors import ParameterError
+from railcosim_fmus.track_ground import TrackParameters, assemble
+from railcosim_fmus.track_ground.cache import load_or_reduce
+from railcosim_fmus.track_ground.modal import ModalParameters
+from railcosim_fmus.track_ground.receptance import (
     modal_receptance,
     receptance_table,
     unreduced_receptance,

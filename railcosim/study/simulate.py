@@ -71,7 +71,7 @@ class RunOutput:
 
     case: RunCase
     result: object
-    """``orchestrator.recording.Result``."""
+    """``railcosim_orchestrator.recording.Result``."""
     summary: RunSummary
     directory: Path
     files: dict[str, Path] = field(default_factory=dict)
@@ -102,7 +102,8 @@ def load_run_output(directory: str | Path, settle_time: float | None = None) -> 
     summary used); the run statistics come from ``summary.json``."""
     from dataclasses import replace
 
-    from orchestrator.recording import read_csv_result
+    from railcosim_orchestrator.recording import read_csv_result
+
     from railcosim.config import load_run_case
 
     directory = Path(directory)
@@ -147,8 +148,8 @@ def prepare_track_model(case: RunCase, log: Callable[[str], None] | None = None)
     The track FMU then loads it from the cache in its initialisation. Doing it here lets the
     command say what is going on before the co-simulation's progress bar starts.
     """
-    from fmus.track_ground.cache import cache_dir, cache_key
-    from fmus.track_ground.fmu_core import load_modal_model
+    from railcosim_fmus.track_ground.cache import cache_dir, cache_key
+    from railcosim_fmus.track_ground.fmu_core import load_modal_model
 
     problem = case.problem
     folder = problem.cache_directory or cache_dir()
@@ -195,7 +196,7 @@ def run_case(
     """Run ``case`` and write its results (see the module docstring) into ``output_dir``
     (default :func:`default_output_dir`). ``progress``: show the orchestrator's progress bar
     (default: the case's ``[output].progress``)."""
-    from orchestrator.api import run_case as run_cosim
+    from railcosim_orchestrator.api import run_case as run_cosim
 
     check_settle_time(settle_time, case.problem.start_time, case.problem.stop_time)
     directory = Path(output_dir) if output_dir is not None else default_output_dir(case)

@@ -19,8 +19,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-
-from fmus.common.errors import RailcosimError
+from railcosim_fmus.common.errors import RailcosimError
 
 __all__ = ["SETTLE_TIME", "ContactForceStats", "RunSummary", "SummaryError",
            "check_settle_time", "summarise_series", "time_mean"]

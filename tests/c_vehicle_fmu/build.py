@@ -74,7 +74,8 @@ def build_c_fmu(source: Path, template: Path, model_identifier: str, out_dir: Pa
     return fmu
 
 
-# The project's input convention, declared as the orchestrator reads it (orchestrator.fmu).
+# The project's input convention, declared as the orchestrator reads it
+# (railcosim_orchestrator.fmu).
 END_OF_STEP_ANNOTATION = """  <VendorAnnotations>
     <Tool name="railcosim"><Inputs convention="end-of-step"/></Tool>
   </VendorAnnotations>

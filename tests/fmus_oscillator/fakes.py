@@ -15,7 +15,7 @@ import math
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from orchestrator.slave import Capabilities, VariableInfo
+from railcosim_orchestrator.slave import Capabilities, VariableInfo
 
 # The fakes take their inputs as end-of-step values (the tests' hand computations do), and
 # declare it as an FMU would in its model description.

@@ -28,8 +28,9 @@ NEWMARK_STEP = 5e-6
 
 def regression_case(cache_directory: Path | None = None):
     """The stored results' case (see the module docstring)."""
-    from fmus.track_ground.fmu_core import model_parameters
-    from fmus.vehicle.parameters import x2000_parameters
+    from railcosim_fmus.track_ground.fmu_core import model_parameters
+    from railcosim_fmus.vehicle.parameters import x2000_parameters
+
     from railcosim.irregularity import default_profile_path
     from railcosim.reference import ProbePoints, RailSurface, ReferenceCase
 

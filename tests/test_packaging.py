@@ -1,0 +1,57 @@
+"""The installed import names (pyproject.toml, README "Import names"): every package of the
+source tree is installed, under the unique names railcosim, railcosim_fmus.* and
+railcosim_orchestrator, and nothing is installed under the generic folder names."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+
+def _setuptools() -> dict:
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+
+
+def _import_name(folder: Path) -> str:
+    """The import name of a source folder under the package-dir mapping of pyproject.toml."""
+    mapping = {source: name for name, source in _setuptools()["package-dir"].items()}
+    parts = folder.relative_to(ROOT).parts
+    top = mapping.get(parts[0], parts[0])
+    return ".".join((top, *parts[1:]))
+
+
+def test_every_source_package_is_installed_under_its_unique_name():
+    folders = [init.parent for top in ("railcosim", "fmus", "orchestrator")
+               for init in (ROOT / top).rglob("__init__.py")]
+    expected = sorted(_import_name(folder) for folder in folders)
+    assert sorted(_setuptools()["packages"]) == expected
+    assert all(name.split(".")[0] in ("railcosim", "railcosim_fmus", "railcosim_orchestrator")
+               for name in expected)
+
+
+def test_the_generic_names_are_not_importable_from_the_install():
+    """Outside the source tree (whose folders are on sys.path only when Python starts there),
+    'fmus' and 'orchestrator' do not resolve to this project, so another distribution's
+    package of that name cannot clash with it; the unique names resolve to the source
+    folders."""
+    for name, folder in (("railcosim_fmus.vehicle", "fmus/vehicle"),
+                         ("railcosim_orchestrator", "orchestrator")):
+        spec = importlib.util.find_spec(name)
+        assert spec is not None and spec.origin is not None
+        assert Path(spec.origin).parent == ROOT / folder
+    saved = list(sys.path)
+    try:
+        sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != ROOT]
+        for generic in ("fmus", "orchestrator"):
+            spec = importlib.util.find_spec(generic)
+            assert spec is None or not str(spec.origin or "").startswith(str(ROOT)), generic
+    finally:
+        sys.path[:] = saved
