@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
+from typing import cast
 
 import numpy as np
 
@@ -183,7 +184,7 @@ class IQNILS:
 
     def restore(self, snapshot: object) -> None:
         self._old.clear()
-        for v, w in snapshot:  # type: ignore[union-attr]
+        for v, w in cast("list[tuple[np.ndarray, np.ndarray]]", snapshot):  # from snapshot()
             self._old.append((v.copy(), w.copy()))
         self.start_step()
 

@@ -230,6 +230,7 @@ def parse_case(data: Mapping, base: Path, name: str = "case") -> Case:
 
     if problems:
         raise CaseError(problems, name)
+    assert step_control is not None  # else a problem was listed above
     return Case(
         fmus=fmus,
         stop_time=simulation["stop_time"],

@@ -12,6 +12,7 @@ from __future__ import annotations
 import difflib
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 from .errors import CouplingError
 from .settings import CouplingSettings, StepControl, name_matches
@@ -47,7 +48,17 @@ def _suggest(name: str, candidates: Iterable[str]) -> str:
     return f" (did you mean {' or '.join(repr(c) for c in close)}?)" if close else ""
 
 
-def connect_by_name(slaves: Sequence[Slave], patterns: Sequence[str] = ("*",)) -> (
+class DescribedSlave(Protocol):
+    """What `connect_by_name` reads of a slave: its name and variables (a `Slave` has them)."""
+
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def variables(self) -> Mapping[str, VariableInfo]: ...
+
+
+def connect_by_name(slaves: Sequence[DescribedSlave], patterns: Sequence[str] = ("*",)) -> (
         tuple[list[Connection], list[str]]):
     """Connections from interface names, and the problems found on the way.
 
@@ -179,7 +190,7 @@ def check_coupling(
 
     for slave_name, var_name in records:
         _lookup(by_name, slave_name, var_name, "recorded variable", problems)
-        var = by_name.get(slave_name) and by_name[slave_name].variables.get(var_name)
+        var = by_name[slave_name].variables.get(var_name) if slave_name in by_name else None
         if var and var.type != "Real":
             problems.append(f"recorded variable {slave_name}.{var_name} is of type {var.type}; "
                             "only Real variables can be recorded")

@@ -221,7 +221,7 @@ class Master:
         self._tear = np.flatnonzero(tear)
         self._atol = np.empty(len(self._tear))
         self._rtol = np.empty(len(self._tear))
-        for i, k in enumerate(self._tear):
+        for i, k in enumerate(self._tear.tolist()):
             slave_name, var_name = self._sources[k]
             var = self._slave_by_name[slave_name].variables[var_name]
             rule = self.settings.tolerance_for(f"{slave_name}.{var_name}", var_name, var.unit)
@@ -337,7 +337,7 @@ class Master:
         values = [v for _, v in self._history]
         return extrapolate(times, values, t_end, self.settings.extrapolation_order)
 
-    def _iterate(self, t: Fraction, h: Fraction, states: Sequence[Any] | None,
+    def _iterate(self, t: Fraction, h: Fraction, states: Sequence[Any],
                  at_start: bool) -> _Attempt:
         tf, hf = float(t), float(h)
         guess = self._predict(float(t + h))
@@ -451,6 +451,7 @@ class Master:
         finally:
             self._free_states(states)
         self.accelerator.accept_step()
+        assert attempt.values is not None  # a converged attempt has its values
         return self._accept(t, h, attempt.values, attempt.iterations, total, attempt.residual,
                             rejections, discards)
 

@@ -14,6 +14,7 @@ import re
 from collections.abc import Sequence
 from dataclasses import astuple, dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -79,8 +80,9 @@ class Recorder:
         self._rows: list[np.ndarray] = []
         self._steps: list[tuple] = []
         self._files: list = []
-        self._values_writer = None
-        self._steps_writer = None
+        # csv writers once started (their type, _csv.Writer, is private)
+        self._values_writer: Any = None
+        self._steps_writer: Any = None
 
     def start(self, names: Sequence[str]) -> None:
         self.names = list(names)
@@ -123,9 +125,9 @@ class Recorder:
         self._files = []
         self._values_writer = self._steps_writer = None
         if self.directory is not None and self.write_mat:
-            self._write_mat()
+            self._write_mat(self.directory)
 
-    def _write_mat(self) -> None:
+    def _write_mat(self, directory: Path) -> None:
         from scipy.io import savemat
 
         result = self.result()
@@ -135,7 +137,7 @@ class Recorder:
         for j, name in enumerate(result.names):
             data[_matlab_name(name, used)] = result.values[:, j]
         data["steps"] = {name: values for name, values in result.steps.items()}
-        savemat(self.directory / "results.mat", data, long_field_names=True)
+        savemat(directory / "results.mat", data, long_field_names=True)
 
 
 def read_csv_result(directory: str | Path) -> Result:

@@ -17,7 +17,7 @@ COUPLINGS = ("iterative", "explicit")
 ACCELERATIONS = ("iqn-ils", "aitken", "constant")
 
 
-def _positive(owner: str, name: str, value: float, allow_none: bool = False) -> None:
+def _positive(owner: str, name: str, value: float | None, allow_none: bool = False) -> None:
     if value is None and allow_none:
         return
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not (

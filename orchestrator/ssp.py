@@ -363,9 +363,10 @@ def ssd_element(system: CoupledSystem, fixed_step: float | None = None) -> Eleme
                 info = component.variables[variable]
                 connector = ElementTree.SubElement(connectors, _q(NS_SSD, "Connector"), {
                     "name": variable, "kind": _CONNECTOR_KINDS.get(info.causality, "output")})
-                attributes = {}
+                attributes: dict[str, str] = {}
+                # SSP units need SI exponents; others stay undeclared
                 base = component.unit_definitions.get(info.unit) if info.unit else None
-                if base is not None:  # SSP units need SI exponents; others stay undeclared
+                if info.unit and base is not None:
                     attributes["unit"] = info.unit
                     units.setdefault(info.unit, base)
                 ElementTree.SubElement(connector, _q(NS_SSC, component.value_type(variable)),
@@ -597,8 +598,8 @@ def read_ssp(path: str | Path, directory: str | Path, max_step: float | None = N
         parameters: dict[str, bool | int | float | str] = {}
         for binding in element.findall("ssd:ParameterBindings/ssd:ParameterBinding", ns):
             sets = binding.findall("ssd:ParameterValues/ssv:ParameterSet", ns)
-            if binding.get("source"):
-                ssv = directory / urllib.parse.unquote(binding.get("source"))
+            if parameter_file := binding.get("source"):
+                ssv = directory / urllib.parse.unquote(parameter_file)
                 try:
                     sets = [ElementTree.parse(ssv).getroot()]
                 except (OSError, ElementTree.ParseError) as error:
@@ -613,7 +614,7 @@ def read_ssp(path: str | Path, directory: str | Path, max_step: float | None = N
                     variable = parameter.get("name", "")
                     if prefix and variable.startswith(prefix):
                         variable = variable[len(prefix):]
-                    if kind not in _VALUE_TYPES:
+                    if value_element is None or kind not in _VALUE_TYPES:
                         problems.append(f"parameter {component}.{variable}: value type "
                                         f"{kind or 'missing'} is not supported")
                         continue
@@ -649,8 +650,8 @@ def read_ssp(path: str | Path, directory: str | Path, max_step: float | None = N
     simulation: dict[str, Any] = {}
     if experiment is not None:
         for key, attribute in (("start_time", "startTime"), ("stop_time", "stopTime")):
-            if experiment.get(attribute) is not None:
-                simulation[key] = float(experiment.get(attribute))
+            if (text := experiment.get(attribute)) is not None:
+                simulation[key] = float(text)
     if "stop_time" not in simulation:
         problems.append("ssd:DefaultExperiment gives no stopTime")
     data["simulation"] = simulation

@@ -229,10 +229,12 @@ def _choose(where: str, value: Any, kind: type[_B], registry: dict[str, type[_B]
 def side_boundary(name: str | SideBoundary, where: str = "subsoil.sides") -> SideBoundary:
     """The side boundary called ``name`` ('viscous', 'roller', 'fixed', 'free'); an object
     passes through. Raises ``ParameterError`` naming ``where``, the value and the names."""
-    return _choose(where, name, SideBoundary, SIDE_BOUNDARIES)
+    # abstract ``kind``: mypy refuses an abstract class as type[T] (python/mypy#4717)
+    return _choose(where, name, SideBoundary, SIDE_BOUNDARIES)  # type: ignore[type-abstract]
 
 
 def rail_end_boundary(name: str | RailEnds, where: str = "mesh.rail_ends") -> RailEnds:
     """The rail-end boundary called ``name`` ('free', 'pinned', 'clamped'); an object passes
     through. Raises ``ParameterError`` naming ``where``, the value and the names."""
-    return _choose(where, name, RailEnds, RAIL_END_BOUNDARIES)
+    # abstract ``kind`` (see side_boundary)
+    return _choose(where, name, RailEnds, RAIL_END_BOUNDARIES)  # type: ignore[type-abstract]

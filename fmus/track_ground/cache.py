@@ -60,7 +60,7 @@ def save(model: ModalModel, path: Path) -> None:
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp.npz")
     os.close(fd)
     try:
-        np.savez(tmp, **data)
+        np.savez(tmp, **data)  # type: ignore[arg-type]  # stub: **data might fill allow_pickle
         os.replace(tmp, path)
     finally:
         if os.path.exists(tmp):

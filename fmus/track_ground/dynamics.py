@@ -32,7 +32,7 @@ Outputs at the end of the step (z positive downward):
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -72,8 +72,10 @@ class TrackState:
     previous_step: float = 0.0
 
     def copy(self) -> TrackState:
-        return TrackState(**{k: (float(v) if k == "previous_step" else np.array(v, copy=True))
-                             for k, v in self.__dict__.items()})
+        """A deep copy (new arrays), for saving and restoring the FMU state."""
+        arrays = {f.name: np.array(getattr(self, f.name), copy=True) for f in fields(self)
+                  if f.name != "previous_step"}
+        return TrackState(**arrays, previous_step=float(self.previous_step))
 
 
 @dataclass
@@ -104,7 +106,7 @@ class MovingLoadTrack:
     def __init__(self, model: ModalModel, probes: dict[str, np.ndarray] | None = None) -> None:
         self.model = model
         self.rail = ModalRail(model)
-        self._step_cache: dict[float, tuple[np.ndarray, ...]] = {}
+        self._step_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
         self.probe_points: dict[str, np.ndarray] = {}
         # all probe points stacked, group by group: weighted modal rows (k, m) and residual
         # flexibility to the rail dofs (k, 2 n_nodes); rail probes are a group like the others
@@ -211,8 +213,8 @@ class MovingLoadTrack:
         if c is None:
             if len(self._step_cache) > 64:
                 self._step_cache.clear()
-            c = (*exponential_step_coefficients(self.model.eigenvalues, h),
-                 quadratic_step_coefficient(self.model.eigenvalues, h))
+            E, c0, c1 = exponential_step_coefficients(self.model.eigenvalues, h)
+            c = (E, c0, c1, quadratic_step_coefficient(self.model.eigenvalues, h))
             self._step_cache[h] = c
         return c
 

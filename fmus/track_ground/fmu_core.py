@@ -619,7 +619,9 @@ class TrackFmuCore:
         table: list[tuple[VariableSpec, Callable[[], Any], Callable | None]] = []
         n = self._n
 
-        def add(spec: VariableSpec, getter: Callable[[], Any], setter: Callable | None) -> None:
+        # getter: Callable[..., Any] because mypy cannot infer the lambdas below, which bind
+        # loop values as default arguments, against Callable[[], Any]
+        def add(spec: VariableSpec, getter: Callable[..., Any], setter: Callable | None) -> None:
             table.append((spec, getter, setter))
 
         add(VariableSpec("contact_count", "local", "constant", None,

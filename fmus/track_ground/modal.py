@@ -473,7 +473,8 @@ class _SoilBasis:
 
 
 def _craig_bampton_basis(system: TrackSystem, modal: ModalParameters,
-                         soil_eigensolver: EigenSolver) -> tuple[_SoilBasis, int, int]:
+                         soil_eigensolver: EigenSolver
+                         ) -> tuple[_SoilBasis, int, int, float]:
     """Basis of the soil component mode synthesis.
 
     Identity on the non-soil and soil-interface dofs (with the interior soil following as its

@@ -136,7 +136,9 @@ class VehicleFmuCore:
 
     def parameters(self) -> VehicleParameters:
         """The validated model parameters from the current parameter values."""
-        return replace(self._defaults, **self._run.parameter_values)
+        # field names are dynamic (mypy checks every float value against every field's type);
+        # VehicleParameters.__post_init__ validates them
+        return replace(self._defaults, **self._run.parameter_values)  # type: ignore[arg-type]
 
     def model(self) -> VehicleModel:
         """The assembled model for the current parameter values (cached)."""
@@ -273,6 +275,7 @@ class VehicleFmuCore:
                 return f"step from t = {current_time!r} s not completed: {error}"
             first.rail_from_first_step = False
             run = first  # kept only if the step completes (a discard changes nothing)
+        assert run.state is not None  # as asserted above (the first-step branch rebinds run)
         try:
             rail = RailMotion(run.rail_now_z, run.rail_now_vz, run.rail_z, run.rail_vz)
             new_state, outputs = step(self.model(), run.state, rail, step_size)
@@ -304,7 +307,9 @@ class VehicleFmuCore:
         has_pitch = self._defaults.has_pitch
         table: list[tuple[VariableSpec, Callable[[], float], Callable | None]] = []
 
-        def add(spec: VariableSpec, getter: Callable[[], float], setter: Callable | None) -> None:
+        # getter: Callable[..., float] because mypy cannot infer the lambdas below, which bind
+        # loop values as default arguments, against Callable[[], float]
+        def add(spec: VariableSpec, getter: Callable[..., float], setter: Callable | None) -> None:
             table.append((spec, getter, setter))
 
         add(

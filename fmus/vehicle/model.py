@@ -188,8 +188,8 @@ def build_model(
         wheel_index=wheel_index,
         contact_law=p.contact_law,
     )
-    tangent = model.contact_law.stiffness_at_load(
-        settings.stiffness_load_factor * p.static_wheel_load)
+    tangent = float(model.contact_law.stiffness_at_load(
+        settings.stiffness_load_factor * p.static_wheel_load))
     spectral_radius = float(np.max(np.abs(np.linalg.eigvals(state_matrix(model, tangent)))))
     object.__setattr__(model, "max_substep", settings.substep_ratio / spectral_radius)
     return model

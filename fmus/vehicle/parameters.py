@@ -164,7 +164,7 @@ class VehicleParameters:
     @property
     def static_compression(self) -> float:
         """Hertz compression at the static wheel load (m): (P / C_H)^(2/3)."""
-        return HertzLaw(self.hertz_constant).compression_at_load(self.static_wheel_load)
+        return float(HertzLaw(self.hertz_constant).compression_at_load(self.static_wheel_load))
 
     @property
     def linearised_contact_stiffness(self) -> float:

@@ -401,7 +401,7 @@ def _rewrite_model_description(fmu: Path, units: Mapping[str, str]) -> None:
     outputs: list[int] = []
     initial_unknowns: list[int] = []
     for index, variable in enumerate(scalar_variables, start=1):
-        name = variable.get("name")
+        name = variable.get("name", "")
         unit = units.get(name)
         if unit is not None:
             real = variable.find("Real")

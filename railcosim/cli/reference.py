@@ -8,8 +8,13 @@ reported by the command group.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import click
+
+if TYPE_CHECKING:
+    from railcosim.reference.monolithic import MonolithicSettings
+    from railcosim.reference.unreduced import UnreducedSettings
 
 
 @click.command("reference")
@@ -33,7 +38,7 @@ def reference(case_file: Path, method: str, output_dir: Path | None, step: float
     co-simulation, for comparison with `railcosim cosim CASE_FILE`."""
     from railcosim.reference import run_reference
 
-    settings = None
+    settings: MonolithicSettings | UnreducedSettings | None = None
     if step is not None:
         if method == "monolithic":
             from railcosim.reference.monolithic import MonolithicSettings

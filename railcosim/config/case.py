@@ -189,7 +189,8 @@ def _check_parameter_types(case: Case, problems: list[str]) -> dict[str, dict[st
                 problems.append(f"{where} = {value!r}: wrong type, must be {kind}"
                                 + (f" (in {unit})" if unit else ""))
                 continue
-            if variable.type == "Real" and not math.isfinite(value):
+            # a Real value passed its check above: an int or a float
+            if variable.type == "Real" and not math.isfinite(value):  # type: ignore[arg-type]
                 problems.append(f"{where} = {value!r}: must be a finite number")
                 continue
             good[fmu_name][key] = value
@@ -214,14 +215,15 @@ def _isolated_value_problems(case: Case, values: Mapping[str, Mapping[str, objec
         for key, value in given.items():
             try:
                 if model == TRACK_MODEL_NAME and key in MODEL_PARAMETER_NAMES:
-                    core = TrackFmuCore()
-                    core.set_parameter(key, value)
-                    model_parameters({key: core.parameter_values()[key]})
+                    track = TrackFmuCore()
+                    track.set_parameter(key, value)
+                    model_parameters({key: track.parameter_values()[key]})
                 elif model == VEHICLE_MODEL_NAME:
-                    core = VehicleFmuCore()
-                    setter = {spec.name: setter for spec, _, setter in core.variables()}[key]
+                    vehicle = VehicleFmuCore()
+                    setter = {spec.name: setter for spec, _, setter in vehicle.variables()}[key]
+                    assert setter is not None  # a parameter (checked by the types above)
                     setter(value)
-                    core.parameters()
+                    vehicle.parameters()
             except (TypeError, ValueError) as error:
                 problems.append(f"[[fmu]] '{fmu_name}'.parameters.{key} = {value!r}: {error}")
                 del good[fmu_name][key]

@@ -19,7 +19,8 @@ def case_file_text(name: str = DEFAULT_CASE) -> str:
 
     data = builtin_case_data(name)
     complete_case(data, Path.cwd())
-    cores = {"vehicle": VehicleFmuCore(2), "track": TrackFmuCore(2)}
+    cores: dict[str, VehicleFmuCore | TrackFmuCore] = {
+        "vehicle": VehicleFmuCore(2), "track": TrackFmuCore(2)}
     comments: dict[tuple[str, ...], str] = {}
     for entry in data["fmu"]:
         given = entry["parameters"]

@@ -603,7 +603,11 @@ def bandpass_profile(
         sections.append(signal.butter(order, 1.0 / min_wavelength, btype="lowpass",
                                       fs=sample_rate, output="sos"))
     sos = np.vstack(sections)
-    longest = max_wavelength if max_wavelength is not None else float(min_wavelength)
+    if max_wavelength is not None:
+        longest = max_wavelength
+    else:
+        assert min_wavelength is not None  # one of the two is given (checked above)
+        longest = float(min_wavelength)
     pad = min(profile.distance.size - 1, math.ceil(3.0 * longest / spacing))
     values = signal.sosfiltfilt(sos, profile.irregularity, padtype="odd", padlen=pad)
     metadata = dict(profile.metadata)

@@ -304,7 +304,7 @@ class MonolithicSolver:
                     (shape @ state.q).real + res @ force,
                     (shape @ qdot).real + res @ force_rate + res_rate @ force,
                     (shape @ qddot).real])
-            probes["soil_surface"] = tuple(float(value) for value in values)
+            probes["soil_surface"] = (float(values[0]), float(values[1]), float(values[2]))
 
         return Snapshot(time=state.time, x=x, force=force.copy(), compression=compression,
                         rail_deflection=deflection, irregularity=irregularity, rail_vz=rail_vz,

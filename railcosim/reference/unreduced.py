@@ -237,8 +237,9 @@ class UnreducedSolver:
         wheel = self.vehicle.wheel_index
         compression = contact_compression(state.q[wheel], deflection, irregularity)
         values = self.probe_rows @ np.column_stack([state.u, state.v, state.a])
-        probes = {name: tuple(float(value) for value in values[j]) for j, name in enumerate(
-            ("rail_at_sleeper", "rail", "sleeper", "ballast_bottom", "soil_surface"))}
+        names = ("rail_at_sleeper", "rail", "sleeper", "ballast_bottom", "soil_surface")
+        probes = {name: (float(values[j, 0]), float(values[j, 1]), float(values[j, 2]))
+                  for j, name in enumerate(names)}
         return Snapshot(time=state.time, x=x, force=state.force.copy(), compression=compression,
                         rail_deflection=deflection, irregularity=irregularity, rail_vz=rail_vz,
                         positions=state.q.copy(), velocities=state.qv.copy(),

@@ -19,11 +19,15 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from railcosim.config import RunCase
 from railcosim.study.summary import SETTLE_TIME, RunSummary, check_settle_time, summarise_series
+
+if TYPE_CHECKING:
+    from orchestrator.recording import Result
 
 __all__ = ["RunOutput", "RunVariables", "default_output_dir", "load_run_output",
            "prepare_track_model", "run_case"]
@@ -70,8 +74,7 @@ class RunOutput:
     """A finished run: its case, the recorded result, the summary and the files written."""
 
     case: RunCase
-    result: object
-    """``orchestrator.recording.Result``."""
+    result: Result
     summary: RunSummary
     directory: Path
     files: dict[str, Path] = field(default_factory=dict)
