@@ -363,7 +363,7 @@ class Master:
         values = [v for _, v in self._history]
         return extrapolate(times, values, t_end, self.settings.extrapolation_order)
 
-    def _iterate(self, t: Fraction, h: Fraction, states: Sequence[Any] | None,
+    def _iterate(self, t: Fraction, h: Fraction, states: Sequence[Any],
                  at_start: bool) -> _Attempt:
         tf, hf = float(t), float(h)
         guess = self._predict(float(t + h))
@@ -477,6 +477,7 @@ class Master:
         finally:
             self._free_states(states)
         self.accelerator.accept_step()
+        assert attempt.values is not None  # a converged attempt has its values
         return self._accept(t, h, attempt.values, attempt.iterations, total, attempt.residual,
                             rejections, discards)
 

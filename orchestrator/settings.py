@@ -27,7 +27,7 @@ INPUT_MODES = ("end-of-step", "step-mean", "derivatives")
 """
 
 
-def _positive(owner: str, name: str, value: float, allow_none: bool = False) -> None:
+def _positive(owner: str, name: str, value: float | None, allow_none: bool = False) -> None:
     if value is None and allow_none:
         return
     if not isinstance(value, (int, float)) or isinstance(value, bool) or not (
