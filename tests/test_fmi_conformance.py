@@ -10,6 +10,8 @@ usable. The track is 10 bays on a rigid base (modal model reduced once into a se
 
 from __future__ import annotations
 
+import importlib.util
+import json
 import math
 import shutil
 import subprocess
@@ -336,6 +338,102 @@ def test_instantiate_free_cycles_reproduce_the_run(fmus, conformance_cache):
     assert len(results[0]) == 2
 
 
+def _child(code: str, *args: object) -> list[str]:
+    """Output lines of ``code`` run in a fresh Python that imports this module as ``t``.
+
+    For what crashed a process with pythonfmu 0.7 (docs/hosts.md): a regression ends only the
+    child, and the assertions are made on what it printed.
+    """
+    prelude = f"import sys\nsys.path.insert(0, {str(Path(__file__).parent)!r})\n" \
+              "import test_fmi_conformance as t\n"
+    done = subprocess.run([sys.executable, "-c", prelude + code, *map(str, args)],
+                          capture_output=True, text=True)
+    assert done.returncode == 0, f"child ended with {done.returncode}:\n{done.stderr[-3000:]}"
+    return done.stdout.splitlines()
+
+
+def test_a_build_in_the_process_leaves_a_loaded_fmu_working(fmus, conformance_cache):
+    """A track instance, then a vehicle FMU built in the same process, then a second track
+    instance: the build keeps the adapter modules the loaded track script imported (the same
+    module objects), and the second instance steps bit-identically to the first. pythonfmu
+    0.7 executes the script again at each fmi2Instantiate; with the adapter removed from
+    sys.modules by the build that second execution raised and fmi2Instantiate segfaulted."""
+    lines = _child(
+        "import json\n"
+        "from railcosim.build.fmubuild import PROJECT_FMUS, build_fmu\n"
+        "track, cache, out = t.Path(sys.argv[1]), t.Path(sys.argv[2]), sys.argv[3]\n"
+        "def run():\n"
+        "    inst = t._start('track', track, cache)\n"
+        "    inst.fmu.exitInitializationMode()\n"
+        "    t._drive(inst, 'track', 0.0, 3)\n"
+        "    outputs = inst.outputs()\n"
+        "    inst.fmu.terminate()\n"
+        "    inst.free()\n"
+        "    return outputs\n"
+        "first = run()\n"
+        "adapter = {n: id(m) for n, m in sys.modules.items()\n"
+        "           if n.startswith('fmus.fmi_adapter_')}\n"
+        "spec = PROJECT_FMUS['vehicle']\n"
+        "build_fmu(spec.script_path(), out, packages=spec.packages,\n"
+        "          resource_files=spec.resource_files)\n"
+        "kept = {n: id(sys.modules.get(n)) for n in adapter}\n"
+        "print(json.dumps({'adapter': sorted(adapter), 'kept': kept == adapter,\n"
+        "                  'same_run': run() == first}))\n",
+        fmus["track"], conformance_cache, conformance_cache.parent / "vehicle_built_in_child")
+    result = json.loads(lines[-1])
+    assert any(name.endswith(".glue") for name in result["adapter"])
+    assert result["kept"] and result["same_run"]
+
+
+def test_callback_check_takes_the_same_adapter_from_a_second_import():
+    """``fmi_callbacks`` of a second copy of the glue module (what pythonfmu's second execution
+    of a script meets when the adapter was imported again) accepts the first copy's
+    ``do_step``, and still refuses a class without it or with another function."""
+    from pythonfmu import Fmi2Slave
+
+    from fmus.fmi_adapter import glue
+
+    spec = importlib.util.spec_from_file_location(glue.__name__, glue.__file__)
+    second = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(second)
+    assert second.do_step is not glue.do_step
+
+    class Slave(Fmi2Slave):
+        do_step = glue.do_step
+
+    assert second.fmi_callbacks(Slave) is Slave
+    for body in ({}, {"do_step": lambda self, t, h: True}):
+        with pytest.raises(TypeError, match="write 'do_step = adapter.do_step'"):
+            second.fmi_callbacks(type("Other", (Fmi2Slave,), body))
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_free_right_after_instantiate_or_reset_with_the_log_empty(kind, fmus, conformance_cache):
+    """fmi2FreeInstance straight after fmi2Instantiate, and after fmi2Reset, ends normally:
+    nothing is left in pythonfmu's log queue then (the adapter announces itself in the first
+    FMI call, exactly once per Python slave). A message queued at fmi2FreeInstance is passed
+    by pythonfmu 0.7 to a logger it has already deleted (a segfault, see docs/hosts.md)."""
+    lines = _child(
+        "kind, path, cache = sys.argv[1], t.Path(sys.argv[2]), t.Path(sys.argv[3])\n"
+        "def announced():\n"
+        "    return sum(m.startswith('railcosim FMI adapter') for _, m in t.LOG)\n"
+        "inst = t.Instance(path, 'bare')\n"
+        "print('after instantiate', announced())\n"
+        "inst.free()\n"
+        "inst = t._start(kind, path, cache)\n"
+        "print('after initialisation calls', announced())\n"
+        "inst.fmu.exitInitializationMode()\n"
+        "t._drive(inst, kind, 0.0, 2)\n"
+        "inst.fmu.terminate()\n"
+        "inst.fmu.reset()\n"
+        "print('after reset', announced())\n"
+        "inst.free()\n"
+        "print('freed')\n",
+        kind, fmus[kind], conformance_cache)
+    assert lines == ["after instantiate 0", "after initialisation calls 1", "after reset 1",
+                     "freed"]
+
+
 @pytest.mark.slow
 def test_two_adapter_versions_run_side_by_side(tmp_path: Path, vehicle_fmu: Path):
     """A track FMU built from a changed adapter and the vehicle FMU built from the project's
@@ -344,9 +442,10 @@ def test_two_adapter_versions_run_side_by_side(tmp_path: Path, vehicle_fmu: Path
     changed = tmp_path / "fmi_adapter"
     shutil.copytree(source, changed, ignore=shutil.ignore_patterns("__pycache__"))
     glue = changed / "glue.py"
-    glue.write_text(glue.read_text().replace('glue.info(f"railcosim FMI adapter {ADAPTER_NAME}")',
-                                             'glue.info(f"railcosim FMI adapter {ADAPTER_NAME} '
-                                             '(test build)")'))
+    marker = 'glue.info(f"railcosim FMI adapter {ADAPTER_NAME}")'
+    assert marker in glue.read_text()
+    glue.write_text(glue.read_text().replace(marker, 'glue.info(f"railcosim FMI adapter '
+                                             '{ADAPTER_NAME} (test build)")'))
     # Built in a fresh process: this one has imported fmus.track_ground from an FMU's
     # (since deleted) extracted folder, which the build would take as the source.
     build = (
@@ -361,8 +460,8 @@ def test_two_adapter_versions_run_side_by_side(tmp_path: Path, vehicle_fmu: Path
     track = Path(done.stdout.strip().splitlines()[-1])
     ours, theirs = adapter_fingerprint(source), adapter_fingerprint(changed)
     assert ours != theirs
-    # Loaded in a fresh process too (a second track library in a process that has run and
-    # freed other track instances crashed there; the own-process loading is what is tested).
+    # Loaded in a fresh process too: this one has imported railcosim_track_fmu already, and
+    # pythonfmu uses the first imported script module for every later track FMU.
     load = (
         "import sys, os\n"
         "sys.path.insert(0, sys.argv[3])\n"

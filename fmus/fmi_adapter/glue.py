@@ -47,11 +47,13 @@ something that is not a state of this FMU is refused and changes nothing.
 
 Versioning: ``railcosim.build.fmubuild`` packs this package under ``fmus.fmi_adapter_<fingerprint>``
 (a hash of its source) and points the packed imports there, so two FMUs built from different
-versions of the glue each run their own in one process; :func:`attach` logs the module name.
+versions of the glue each run their own in one process; the first FMI call of an
+instance logs the module name.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -103,6 +105,7 @@ class _Glue:
         self.mode = Mode.INSTANTIATED
         self.init_failure: str | None = None
         self.types: dict[int, str] = {}
+        self.announced = False
 
     def log(self, message: str, status: Fmi2Status) -> None:
         # The FMI logger takes a printf-style format string: escape '%' in our text.
@@ -135,7 +138,26 @@ def attach(slave: Fmi2Slave, core: Any) -> None:
         glue.types[variable.value_reference] = spec.type
         if spec.unit is not None:
             slave.variable_units[spec.name] = spec.unit
-    glue.info(f"railcosim FMI adapter {ADAPTER_NAME}")
+
+
+def _announcing(function: Callable[..., Any]) -> Callable[..., Any]:
+    """``function`` that first logs which adapter copy runs, once per Python slave.
+
+    Logged from inside the first FMI call rather than at instantiation: pythonfmu 0.7 passes a
+    message on only at the end of a call, and one still queued at fmi2FreeInstance (right after
+    fmi2Instantiate or fmi2Reset) is passed to a logger already deleted, which crashes the
+    process (docs/hosts.md, "Known pythonfmu 0.7 limitations").
+    """
+
+    @functools.wraps(function)
+    def call(self: Fmi2Slave, *args: Any, **kwargs: Any) -> Any:
+        glue: _Glue = self.fmi
+        if not glue.announced:
+            glue.announced = True
+            glue.info(f"railcosim FMI adapter {ADAPTER_NAME}")
+        return function(self, *args, **kwargs)
+
+    return call
 
 
 def _guarded_getter(glue: _Glue, spec: VariableSpec, getter: Callable[[], Any]):
@@ -388,10 +410,16 @@ def fmi_callbacks(cls: type) -> type:
     """Class decorator: install this adapter's FMI callbacks on a pythonfmu slave class.
 
     ``do_step`` must already be this module's (assigned in the class body, where pythonfmu's
-    abstract method is replaced).
+    abstract method is replaced). It is compared by module and name, not identity: pythonfmu
+    0.7 executes the script again at every fmi2Instantiate, and there the class body sees the
+    module's first ``adapter`` while this decorator may come from a later import of the same
+    adapter version. An exception raised then is not cleared by pythonfmu and crashes the
+    process (docs/hosts.md, "Known pythonfmu 0.7 limitations").
     """
-    if cls.__dict__.get("do_step") is not do_step:
+    given = cls.__dict__.get("do_step")
+    if (getattr(given, "__module__", None), getattr(given, "__qualname__", None)) != (
+            do_step.__module__, do_step.__qualname__):
         raise TypeError(f"{cls.__name__}: write 'do_step = adapter.do_step' in the class body")
-    for name, function in _INSTALLED.items():
-        setattr(cls, name, function)
+    for name, function in {"do_step": do_step, **_INSTALLED}.items():
+        setattr(cls, name, _announcing(function))
     return cls

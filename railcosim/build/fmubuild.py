@@ -230,6 +230,10 @@ def build_fmu(
         built_dir = temp_dir / "built"
         saved_path = list(sys.path)
         sys.modules.pop(module_name, None)
+        # Adapter modules already imported (by an FMU loaded in this process) must stay: the
+        # loaded FMU's script refers to them, and pythonfmu re-executes that script in its
+        # module's namespace at every fmi2Instantiate (see docs/hosts.md, pythonfmu 0.7).
+        imported_before = set(sys.modules)
         # The versioned adapter exists only in the staged resources: make it importable from
         # there, last on the path so that every other package still comes from the source
         # tree (a staged copy imported now would stay in sys.modules after the folder is gone).
@@ -255,7 +259,8 @@ def build_fmu(
             sys.modules.pop(module_name, None)
             if versioned is not None:
                 for name in [m for m in sys.modules
-                             if m == versioned or m.startswith(versioned + ".")]:
+                             if (m == versioned or m.startswith(versioned + "."))
+                             and m not in imported_before]:
                     del sys.modules[name]
 
         _rewrite_model_description(built, units)
