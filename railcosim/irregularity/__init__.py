@@ -1,71 +1,11 @@
 """Vertical track irregularities (longitudinal level): spectra, synthesis, import, evaluation.
 
-The public API of :mod:`railcosim.irregularity.profiles`; the part the track FMU evaluates
-(profile, CSV reader) is defined in :mod:`railcosim_fmus.track_ground.profile` and re-exported.
+The public API is that of :mod:`railcosim.irregularity.profiles` (its ``__all__``); the part the
+track FMU evaluates (profile, CSV reader, validation helpers) is defined in
+:mod:`railcosim_fmus.track_ground.profile` and re-exported from there.
 """
 
-from .profiles import (  # noqa: F401
-    DEFAULT_PROFILE_NAME,
-    FRA_VERTICAL_ROUGHNESS,
-    GERMAN_VERTICAL_ROUGHNESS,
-    ISO8608_ROUGHNESS_DEGREE,
-    FraSpectrum,
-    GermanSpectrum,
-    IrregularityProfile,
-    IrregularitySpectrum,
-    Iso8608Spectrum,
-    ProfileFileError,
-    ProfileSettings,
-    SmoothProfile,
-    band_variance,
-    bandpass_profile,
-    default_profile_path,
-    default_profile_settings,
-    default_spectrum,
-    fra_spectrum,
-    generate_default_profile,
-    generate_profile,
-    german_spectrum,
-    import_measured_profile,
-    iso8608_spectrum,
-    load_default_profile,
-    read_profile_csv,
-    resample_profile,
-    spectrum_from_dict,
-    spectrum_to_dict,
-    write_default_profile,
-    write_profile_csv,
-)
+from . import profiles
+from .profiles import *  # noqa: F403  (the names are listed once, in profiles.__all__)
 
-__all__ = [
-    "FRA_VERTICAL_ROUGHNESS",
-    "GERMAN_VERTICAL_ROUGHNESS",
-    "ISO8608_ROUGHNESS_DEGREE",
-    "DEFAULT_PROFILE_NAME",
-    "FraSpectrum",
-    "GermanSpectrum",
-    "Iso8608Spectrum",
-    "IrregularitySpectrum",
-    "ProfileSettings",
-    "IrregularityProfile",
-    "ProfileFileError",
-    "SmoothProfile",
-    "fra_spectrum",
-    "german_spectrum",
-    "iso8608_spectrum",
-    "spectrum_to_dict",
-    "spectrum_from_dict",
-    "band_variance",
-    "generate_profile",
-    "resample_profile",
-    "bandpass_profile",
-    "read_profile_csv",
-    "write_profile_csv",
-    "import_measured_profile",
-    "default_spectrum",
-    "default_profile_settings",
-    "generate_default_profile",
-    "write_default_profile",
-    "default_profile_path",
-    "load_default_profile",
-]
+__all__ = list(profiles.__all__)
