@@ -245,7 +245,7 @@ def load_modal_model(params: TrackParameters, modal: ModalParameters,
     """
     folder = Path(directory) if directory else cache_dir()
     started = time.perf_counter()
-    model, cached = load_or_reduce(params, modal, directory=folder)
+    model, cached = load_or_reduce(params, modal, directory=folder, log=log)
     if log is not None:
         seconds = time.perf_counter() - started
         where = folder / f"{cache_key(params, modal)}.npz"
