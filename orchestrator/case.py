@@ -135,10 +135,14 @@ def _build(factory, kwargs: dict, where: str, problems: list[str]):
 def load_case(path: str | Path) -> Case:
     """Read and validate a TOML case; raise CaseError listing every problem."""
     path = Path(path)
+    if path.is_dir():
+        raise CaseError([f"{path} is a folder, not a case file"], str(path))
     if not path.is_file():
         raise CaseError([f"case file {path} does not exist"], str(path))
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
+    except UnicodeDecodeError as error:
+        raise CaseError([f"not UTF-8 text (TOML files are UTF-8): {error}"], str(path)) from error
     except tomllib.TOMLDecodeError as error:
         raise CaseError([f"not valid TOML: {error}"], str(path)) from error
     return parse_case(data, path.parent, str(path))

@@ -132,3 +132,14 @@ def test_cosim_command_reports_problems_without_traceback(oscillator_fmus, tmp_p
 
     outcome = CliRunner().invoke(main, ["cosim", str(tmp_path / "none.toml")])
     assert outcome.exit_code == 1 and "does not exist" in outcome.output
+
+    (tmp_path / "folder.toml").mkdir()
+    outcome = CliRunner().invoke(main, ["cosim", str(tmp_path / "folder.toml")])
+    assert outcome.exit_code == 2 and "is a directory" in outcome.output  # click's own check
+    with pytest.raises(CaseError, match="is a folder, not a case file"):
+        load_case(tmp_path / "folder.toml")
+
+    (tmp_path / "latin1.toml").write_bytes("[simulation]\n# Lösung\n".encode("latin-1"))
+    outcome = CliRunner().invoke(main, ["cosim", str(tmp_path / "latin1.toml")])
+    assert outcome.exit_code == 1 and "not UTF-8 text" in outcome.output
+    assert "Traceback" not in outcome.output

@@ -173,6 +173,10 @@ def test_toml_numbers_read_back_exactly(value):
      ["the wheels run over [6.1023, 120.113] m", "must lie on the modelled track [0, 65] m"]),
     ('[[fmu]]\nname = "vehicle"\nparameters = { primary_stiffness = 0.0 }\n',
      ["parameters.primary_stiffness = 0.0", "must be > 0"]),
+    ('[[fmu]]\nname = "vehicle"\nparameters = { speed = -5.0 }\n',
+     ["parameters.speed = -5.0", "must be a finite number >= 0"]),
+    ('[[fmu]]\nname = "track"\nparameters = { initial_speed = -1.0 }\n',
+     ["parameters.initial_speed = -1.0", "must be a finite number >= 0"]),
 ])
 def test_case_errors_name_the_key_the_value_and_what_is_allowed(tmp_path, paper_fmu_dir, text,
                                                                fragments):

@@ -191,6 +191,17 @@ def _parse_shifts(text: Any) -> tuple[float, ...]:
                              "cut-off) separated by spaces or commas") from None
 
 
+def check_run_parameter(name: str, value: Any) -> None:
+    """Check a parameter that does not define the modal model on its own (the model parameters
+    are checked by :func:`model_parameters`; the probes and the profile with the model, since
+    they depend on it). Raises ParameterError naming it, the value and what is allowed."""
+    if name == "initial_speed" and not (math.isfinite(value) and value >= 0.0):
+        raise ParameterError(f"initial_speed = {value!r} m/s: must be a finite number >= 0 "
+                             "(the contacts travel towards +x)")
+    if name in ("irregularity_offset", "irregularity_scale") and not math.isfinite(value):
+        raise ParameterError(f"{name} = {value!r}: must be finite")
+
+
 def default_values() -> dict[str, Any]:
     """FMU parameter name -> default value."""
     return {p.name: p.default for p in STUDY_PARAMETERS}
@@ -363,8 +374,7 @@ class _RailSurface:
         self.offset = float(values["irregularity_offset"])
         self.scale = float(values["irregularity_scale"])
         for name in ("irregularity_offset", "irregularity_scale"):
-            if not math.isfinite(values[name]):
-                raise ParameterError(f"{name} = {values[name]!r}: must be finite")
+            check_run_parameter(name, values[name])
         self.profile: SmoothProfile | None = None
         if source.lower() in ("", "none"):
             return
@@ -403,6 +413,7 @@ class _Setup:
 
     def __init__(self, values: Mapping[str, Any], params: TrackParameters, model: ModalModel,
                  default_profile: Path | None) -> None:
+        check_run_parameter("initial_speed", values["initial_speed"])
         self.params = params
         self.model = model
         self.probes = _Probes(params, model, values)

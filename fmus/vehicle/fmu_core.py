@@ -44,6 +44,7 @@ from typing import Any
 import numpy as np
 from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
 
+from ..common.errors import ParameterError
 from .model import (
     RailMotion,
     VehicleModel,
@@ -157,6 +158,9 @@ class VehicleFmuCore:
 
     def _set_speed(self, value: float) -> None:
         self._require_not_initialised("speed")
+        if not (math.isfinite(value) and value >= 0.0):
+            raise ParameterError(f"speed = {value!r} m/s: must be a finite number >= 0 (the "
+                                 "bogie travels towards +x)")
         self._run.speed = float(value)
 
     def _set_first_wheel_position(self, value: float) -> None:

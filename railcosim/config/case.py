@@ -207,6 +207,7 @@ def _isolated_value_problems(case: Case, values: Mapping[str, Mapping[str, objec
     from railcosim_fmus.track_ground.fmu_core import (
         MODEL_PARAMETER_NAMES,
         TrackFmuCore,
+        check_run_parameter,
         model_parameters,
     )
     from railcosim_fmus.vehicle.fmu_core import VehicleFmuCore
@@ -223,6 +224,8 @@ def _isolated_value_problems(case: Case, values: Mapping[str, Mapping[str, objec
                     track = TrackFmuCore()
                     track.set_parameter(key, value)
                     model_parameters({key: track.parameter_values()[key]})
+                elif model == TRACK_MODEL_NAME:
+                    check_run_parameter(key, value)
                 elif model == VEHICLE_MODEL_NAME:
                     vehicle = VehicleFmuCore()
                     setter = {spec.name: setter for spec, _, setter in vehicle.variables()}[key]
@@ -246,10 +249,12 @@ def _read(source: str | Path | None) -> tuple[str, str, dict[str, Any], Path]:
     if path.suffix.lower() != ".toml" and not path.exists():
         raise CaseError([f"{text!r} is neither a case file nor a built-in case; built-in "
                          f"cases: {', '.join(BUILTIN_CASES)}"], text)
+    if path.is_dir():
+        raise CaseError([f"{path} is a folder, not a case file"], text)
     if not path.is_file():
         raise CaseError([f"case file {path} does not exist"], text)
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise CaseError([f"not valid TOML: {error}"], text) from error
     return path.stem, str(path), data, path.resolve().parent
