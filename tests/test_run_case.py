@@ -274,3 +274,29 @@ def test_summary_window_must_leave_something_to_evaluate():
     t = np.linspace(0.0, 0.04, 5)
     with pytest.raises(SummaryError, match="settle_time = 0.05 s leaves nothing"):
         summarise_series("x", t, [t], t, t, 1.0, 1)
+
+
+def test_loss_of_contact_of_a_rectified_sinusoid():
+    """F = max(0, P + A sin(w t)) with A = 2P: per period the wheel is off the rail for
+    (pi - 2 asin(P/A)) / w = T/3, lands once, and its force peaks at P + A 3.9 ms after the
+    landing (inside the 5 ms landing window). Sampled 2000 times per period: the trapezoidal
+    indicator errs by at most one sample interval per crossing, two crossings per period."""
+    from railcosim.study.summary import summarise_series
+
+    P, f, periods, per_period = 89.5e3, 85.0, 4, 2000
+    A, w = 2 * P, 2 * math.pi * f
+    t = np.linspace(0.0, periods / f, 1 + periods * per_period)
+    force = np.maximum(0.0, P + A * np.sin(w * t))
+    s = summarise_series("lift-off", t, [force, P + 0 * t], 0 * t, 0 * t, P, 30,
+                         settle_time=0.0)
+    loss, steady = s.contact_loss
+    dt = t[1] - t[0]
+    expected = periods * (math.pi - 2 * math.asin(P / A)) / w
+    assert loss.airborne_time == pytest.approx(expected, abs=2 * periods * dt)
+    assert loss.airborne_fraction == pytest.approx(1 / 3, abs=2 * periods * dt * f / periods)
+    assert loss.landings == periods
+    assert loss.peak_landing_force == pytest.approx(P + A, rel=1e-5)
+    assert (steady.airborne_time, steady.landings, steady.peak_landing_force) == (0.0, 0, 0.0)
+    wheel = s.to_dict()["contact_loss"]["wheel_1"]
+    assert wheel["landings"] == periods and wheel["airborne_s"] == loss.airborne_time
+    assert "WARNING wheel 1 lost contact" in s.text() and "wheel 2 lost" not in s.text()

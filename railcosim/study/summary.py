@@ -10,6 +10,11 @@ profile at 200 km/h), which starts a transient of the wheel on the Hertz contact
 
 Means and RMS values are time averages (trapezoidal rule over the window), so they do not
 depend on the output grid being uniform. z is positive downward (project convention).
+
+Loss of contact: the Hertz force is exactly zero while a wheel is off the rail (never tensile),
+so the airborne time is the time integral of the indicator force == 0 (trapezoidal rule on the
+samples, like the means), a landing is a sample with zero force followed by one with a positive
+force, and the landing force is the largest force within :data:`LANDING_WINDOW` after a landing.
 """
 
 from __future__ import annotations
@@ -21,11 +26,17 @@ from typing import Any
 import numpy as np
 from railcosim_fmus.common.errors import RailcosimError
 
-__all__ = ["SETTLE_TIME", "ContactForceStats", "RunSummary", "SummaryError",
-           "check_settle_time", "summarise_series", "time_mean"]
+__all__ = ["LANDING_WINDOW", "SETTLE_TIME", "ContactForceStats", "ContactLossStats",
+           "RunSummary", "SummaryError", "check_settle_time", "contact_loss", "summarise_series",
+           "time_mean"]
 
 SETTLE_TIME = 0.05
 """Default time (s) from the start of the run to the start of the evaluation window."""
+
+LANDING_WINDOW = 0.005
+"""Time (s) after a landing in which its impact force is sought: 5 ms holds the first compression
+peak of the wheel on the track (the P1 wheel-rail mode, about 1 kHz, peaks within 0.5 ms; the
+P2 mode at 50-100 Hz rises within 2.5-5 ms)."""
 
 
 class SummaryError(RailcosimError, ValueError):
@@ -72,6 +83,37 @@ class ContactForceStats:
 
 
 @dataclass(frozen=True)
+class ContactLossStats:
+    """Loss of contact of one wheel over the evaluation window."""
+
+    airborne_time: float
+    """Time with zero contact force (s)."""
+    airborne_fraction: float
+    """That time over the window's length (-)."""
+    landings: int
+    """Times the wheel came back onto the rail."""
+    peak_landing_force: float
+    """Largest force within LANDING_WINDOW after a landing (N; 0 without landings)."""
+
+
+def contact_loss(time: np.ndarray, force: np.ndarray,
+                 landing_window: float = LANDING_WINDOW) -> ContactLossStats:
+    """Loss-of-contact statistics of a sampled contact force (s, N); see the module docstring."""
+    time = np.asarray(time, dtype=float)
+    force = np.asarray(force, dtype=float)
+    airborne = (force <= 0.0).astype(float)
+    airborne_time = _trapezoid(airborne, time)
+    landed = np.flatnonzero((force[:-1] <= 0.0) & (force[1:] > 0.0)) + 1
+    peak = 0.0
+    for k in landed:
+        after = (time >= time[k]) & (time <= time[k] + landing_window)
+        peak = max(peak, float(np.max(force[after])))
+    return ContactLossStats(airborne_time=airborne_time,
+                            airborne_fraction=airborne_time / float(time[-1] - time[0]),
+                            landings=int(landed.size), peak_landing_force=peak)
+
+
+@dataclass(frozen=True)
 class RunSummary:
     """What ``railcosim run`` reports about one run (SI units)."""
 
@@ -92,6 +134,8 @@ class RunSummary:
     """Largest magnitude of the vertical acceleration of sleeper k (m/s2)."""
     run: dict[str, float]
     """Run statistics: steps, mean_iterations, rejections, wall_time (s)."""
+    contact_loss: tuple[ContactLossStats, ...] = ()
+    """Per wheel, wheel 1 leading: time off the rail, landings, landing force."""
 
     @property
     def peak_contact_force(self) -> float:
@@ -118,6 +162,12 @@ class RunSummary:
             "peak_rail_displacement_m": self.peak_rail_displacement,
             "peak_rail_uplift_m": self.peak_rail_uplift,
             "peak_sleeper_acceleration_m_s2": self.peak_sleeper_acceleration,
+            "contact_loss": {
+                f"wheel_{i}": {"airborne_s": loss.airborne_time,
+                               "airborne_fraction": loss.airborne_fraction,
+                               "landings": loss.landings,
+                               "peak_landing_force_N": loss.peak_landing_force}
+                for i, loss in enumerate(self.contact_loss, start=1)},
             "run": dict(self.run),
         }
 
@@ -137,6 +187,13 @@ class RunSummary:
                      f"{self.peak_rail_uplift * 1e3:.3f} mm up")
         lines.append(f"  sleeper {k}: peak acceleration {self.peak_sleeper_acceleration:.2f} "
                      "m/s2")
+        for i, loss in enumerate(self.contact_loss, start=1):
+            if loss.landings or loss.airborne_time > 0.0:
+                lines.append(
+                    f"  WARNING wheel {i} lost contact: {loss.airborne_time * 1e3:.1f} ms off "
+                    f"the rail ({100 * loss.airborne_fraction:.1f} % of the window), "
+                    f"{loss.landings} landing(s), peak landing force "
+                    f"{loss.peak_landing_force / 1e3:.1f} kN")
         run = self.run
         if run:
             lines.append(f"  {int(run.get('steps', 0))} steps, "
@@ -168,8 +225,10 @@ def summarise_series(
                            f"the run [{time[0]:g}, {time[-1]:g}] s to evaluate")
     t = time[inside]
     stats = []
+    losses = []
     for force in contact_forces:
         f = np.asarray(force, dtype=float)[inside]
+        losses.append(contact_loss(t, f))
         mean = time_mean(t, f)
         stats.append(ContactForceStats(
             mean=mean, peak=float(np.max(f)), minimum=float(np.min(f)),
@@ -182,4 +241,5 @@ def summarise_series(
         contact_forces=tuple(stats), probe_sleeper=int(probe_sleeper),
         peak_rail_displacement=float(max(np.max(z), 0.0)),
         peak_rail_uplift=float(max(-np.min(z), 0.0)),
-        peak_sleeper_acceleration=float(np.max(np.abs(a))), run=dict(run or {}))
+        peak_sleeper_acceleration=float(np.max(np.abs(a))), run=dict(run or {}),
+        contact_loss=tuple(losses))
