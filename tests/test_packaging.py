@@ -55,3 +55,24 @@ def test_the_generic_names_are_not_importable_from_the_install():
             assert spec is None or not str(spec.origin or "").startswith(str(ROOT)), generic
     finally:
         sys.path[:] = saved
+
+
+def test_a_build_leaves_the_installed_packages_in_place(tmp_path):
+    """Building an FMU in a process that has not imported its physics yet: afterwards the
+    packages resolve to the source tree, not to the build's deleted staging folder (the staged
+    resources are a namespace portion that would precede an editable install's)."""
+    import subprocess
+
+    script = (
+        "import importlib.util, sys\n"
+        "from railcosim.build.fmubuild import build_project_fmu\n"
+        f"build_project_fmu('track_ground', {str(tmp_path)!r})\n"
+        "for name in ('railcosim_fmus.track_ground', 'railcosim_fmus.common'):\n"
+        "    print(importlib.util.find_spec(name).origin)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          cwd=tmp_path, timeout=300)
+    assert done.returncode == 0, done.stderr
+    origins = [Path(line) for line in done.stdout.splitlines()[-2:]]
+    assert origins == [ROOT / "fmus" / "track_ground" / "__init__.py",
+                       ROOT / "fmus" / "common" / "__init__.py"]

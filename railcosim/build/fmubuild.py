@@ -215,6 +215,17 @@ def build_fmu(
         raise FmuBuildError(f"input_convention = {input_convention!r}: must be one of "
                             f"{', '.join(INPUT_MODES)} or None")
 
+    packages = tuple(packages)
+    # Import the packages to pack from where they are installed before anything of the staged
+    # copy is on sys.path: building instantiates the slave from the staged resources, and a
+    # package first imported then would be taken from the staged folder (a namespace portion
+    # that precedes an editable install's) and left in sys.modules after that folder is deleted.
+    for package in packages:
+        try:
+            importlib.import_module(package)
+        except ImportError as error:
+            raise FmuBuildError(f"package {package!r} to pack cannot be imported: {error}") \
+                from error
     script = Path(script).resolve()
     if not script.is_file():
         raise FmuBuildError(f"FMU script {script} does not exist")

@@ -30,10 +30,12 @@ _PROGRESS = click.option("--progress/--no-progress", default=None,
               show_default=True, help="Seconds after the start left out of the summary "
               "(start transient).")
 @click.option("--plots/--no-plots", default=True, show_default=True, help="Write PNG plots.")
+@click.option("--overwrite", is_flag=True, help="Replace a results folder that is not empty "
+              "(refused otherwise); the old one is removed only when the new run ends.")
 @_FMU_DIR
 @_PROGRESS
 def run(case: str | None, output_dir: Path | None, settle_time: float, plots: bool,
-        fmu_dir: Path | None, progress: bool | None) -> None:
+        overwrite: bool, fmu_dir: Path | None, progress: bool | None) -> None:
     """Run a case and write its time series, summary and plots.
 
     CASE is a TOML case file or a built-in case; without it the default paper case runs
@@ -46,7 +48,7 @@ def run(case: str | None, output_dir: Path | None, settle_time: float, plots: bo
     loaded = load_run_case(case, fmu_dir=fmu_dir, log=click.echo)
     click.echo(f"running '{loaded.name}' ({loaded.source}) ...")
     output = run_case(loaded, output_dir, progress=progress, plots=plots,
-                      settle_time=settle_time, log=click.echo)
+                      settle_time=settle_time, log=click.echo, overwrite=overwrite)
     click.echo(output.summary.text())
     click.echo(f"results in {output.directory}")
 

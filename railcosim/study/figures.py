@@ -237,7 +237,8 @@ def reproduce_figures(
             continue
         if log is not None:
             log(f"run {number}/{len(cases)}: {case.name}")
-        runs[name] = run_case(case, folder, progress=progress, log=log)
+        # the figures own their runs folder: a run not reused above is run again
+        runs[name] = run_case(case, folder, progress=progress, log=log, overwrite=True)
         if log is not None:
             log(runs[name].summary.text())
     figures = make_paper_figures(runs, directory)

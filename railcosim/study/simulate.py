@@ -10,14 +10,24 @@
 * ``summary.json``: :class:`railcosim.study.summary.RunSummary` (also returned);
 * ``contact_forces.png``, ``rail_displacement.png``, ``sleeper_acceleration.png`` and, with an
   irregularity, ``irregularity.png`` (:mod:`railcosim.study.plots`).
+
+Nothing is lost and nothing is mixed: a run refuses a results folder that is not empty unless
+told to ``overwrite`` it, writes into a fresh sibling folder (``.<name>.partial-<pid>``) and
+moves that into place when it ends. A run that fails or is interrupted (Ctrl-C) moves what it
+has computed into place too, with a ``summary.json`` that says so: ``status`` ("failed" or
+"interrupted"), ``reason`` and ``time_reached_s`` (the last output time written); a completed
+run's ``summary.json`` has ``status`` "completed". With ``overwrite`` the old folder is
+removed only when the new run's folder is ready to take its place.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import shutil
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -30,7 +40,10 @@ if TYPE_CHECKING:
     from railcosim_orchestrator.recording import Result
 
 __all__ = ["RunOutput", "RunVariables", "default_output_dir", "load_run_output",
-           "prepare_track_model", "run_case"]
+           "prepare_track_model", "run_case", "COMPLETED", "FAILED", "INTERRUPTED"]
+
+COMPLETED, FAILED, INTERRUPTED = "completed", "failed", "interrupted"
+"""The ``status`` of a run in its summary.json."""
 
 
 @dataclass(frozen=True)
@@ -187,6 +200,40 @@ def _write_irregularity(case: RunCase, path: Path) -> Path | None:
     return write_profile_csv(used, path)
 
 
+def _time_reached(results: Path) -> float | None:
+    """The last output time in a results.csv being written (None if there is none)."""
+    try:
+        lines = results.read_text().strip().splitlines()
+        return float(lines[-1].split(",", 1)[0]) if len(lines) > 1 else None
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _fresh_folder(directory: Path, overwrite: bool) -> Path:
+    """Refuse a non-empty results folder unless ``overwrite``; return the partial folder the
+    run writes into (a sibling, so that the final move is a rename on one file system)."""
+    from railcosim_orchestrator.errors import SettingsError
+
+    if directory.exists() and not directory.is_dir():
+        raise SettingsError(f"results folder {directory} is a file")
+    if directory.is_dir() and any(directory.iterdir()) and not overwrite:
+        raise SettingsError(f"results folder {directory} is not empty (an earlier run?): "
+                            "choose another folder or overwrite it (railcosim run --overwrite)")
+    directory.parent.mkdir(parents=True, exist_ok=True)
+    partial = directory.parent / f".{directory.name}.partial-{os.getpid()}"
+    if partial.exists():
+        shutil.rmtree(partial)
+    partial.mkdir()
+    return partial
+
+
+def _move_into_place(partial: Path, directory: Path) -> None:
+    """Replace ``directory`` (empty, absent, or being overwritten) by ``partial``."""
+    if directory.exists():
+        shutil.rmtree(directory)
+    partial.rename(directory)
+
+
 def run_case(
     case: RunCase,
     output_dir: str | Path | None = None,
@@ -195,36 +242,59 @@ def run_case(
     plots: bool = True,
     settle_time: float = SETTLE_TIME,
     log: Callable[[str], None] | None = None,
+    overwrite: bool = False,
 ) -> RunOutput:
     """Run ``case`` and write its results (see the module docstring) into ``output_dir``
     (default :func:`default_output_dir`). ``progress``: show the orchestrator's progress bar
-    (default: the case's ``[output].progress``)."""
+    (default: the case's ``[output].progress``). ``overwrite``: replace a non-empty results
+    folder (else refused with a SettingsError).
+
+    Raises:
+        SettingsError: the results folder is not empty and ``overwrite`` is false.
+        RailcosimError: the run failed (e.g. StepSizeTooSmallError); its partial results are in
+            ``output_dir`` with status "failed" in summary.json (KeyboardInterrupt likewise,
+            status "interrupted").
+    """
     from railcosim_orchestrator.api import run_case as run_cosim
+    from railcosim_orchestrator.errors import StepSizeTooSmallError
 
     check_settle_time(settle_time, case.problem.start_time, case.problem.stop_time)
     directory = Path(output_dir) if output_dir is not None else default_output_dir(case)
-    directory.mkdir(parents=True, exist_ok=True)
+    partial = _fresh_folder(directory, overwrite)
     files: dict[str, Path] = {}
-    files["case"] = directory / "case.toml"
-    files["case"].write_text(case.toml())
-    irregularity = _write_irregularity(case, directory / "irregularity_used.csv")
-    if irregularity is not None:
-        files["irregularity"] = irregularity
-
-    preparation = prepare_track_model(case, log)
-    started = time.perf_counter()
-    result = run_cosim(case.cosim, output_dir=directory, progress=progress)
-    wall_time = time.perf_counter() - started
-    files["results"] = directory / "results.csv"
-    files["steps"] = directory / "steps.csv"
+    try:
+        (partial / "case.toml").write_text(case.toml())
+        irregularity = _write_irregularity(case, partial / "irregularity_used.csv")
+        preparation = prepare_track_model(case, log)
+        started = time.perf_counter()
+        result = run_cosim(case.cosim, output_dir=partial, progress=progress)
+        wall_time = time.perf_counter() - started
+    except (Exception, KeyboardInterrupt) as error:
+        status = INTERRUPTED if isinstance(error, KeyboardInterrupt) else FAILED
+        reason = "interrupted by the user" if status == INTERRUPTED else str(error)
+        (partial / "summary.json").write_text(json.dumps({
+            "status": status, "case": case.name, "reason": reason,
+            "time_reached_s": _time_reached(partial / "results.csv")}, indent=2) + "\n")
+        _move_into_place(partial, directory)
+        if isinstance(error, StepSizeTooSmallError):
+            error.results_path = str(directory)  # the partial folder is now the results folder
+        raise
 
     steps = result.steps
     summary = _summarise(case, result, settle_time, {
         "steps": int(len(steps["step"])), "mean_iterations": result.mean_iterations,
         "rejections": result.rejections, "wall_time_s": wall_time,
         "model_preparation_s": preparation})
+    (partial / "summary.json").write_text(
+        json.dumps({"status": COMPLETED, **summary.to_dict()}, indent=2) + "\n")
+    _move_into_place(partial, directory)
+    result = replace(result, directory=directory)
+    files["case"] = directory / "case.toml"
+    if irregularity is not None:
+        files["irregularity"] = directory / irregularity.name
+    files["results"] = directory / "results.csv"
+    files["steps"] = directory / "steps.csv"
     files["summary"] = directory / "summary.json"
-    files["summary"].write_text(json.dumps(summary.to_dict(), indent=2) + "\n")
     output = RunOutput(case, result, summary, directory, files)
     if plots:
         from railcosim.study.plots import plot_run
