@@ -53,6 +53,22 @@ Rules for a project FMU script (found in pythonfmu 0.7's C layer, see
   saved objects themselves: override both and copy on save and on restore;
 * ``do_step`` returning False gives fmi2Discard; pythonfmu's fmi2Terminated status then stays
   true for the instance's life although the instance keeps working.
+
+Status shim (linux64). pythonfmu 0.7's C layer returns fmi2OK from every set, get, setup and mode
+call whatever the Python callback does (an exception is fmi2Fatal), so the adapter can only
+refuse a call by logging a message with status fmi2Error. :func:`build_fmu` therefore compiles
+``railcosim/build/shim/fmi2_status_shim.c`` (:data:`STATUS_SHIM_SOURCE`) with gcc into
+``binaries/linux64/<modelIdentifier>.so`` and moves pythonfmu's library to
+``binaries/linux64/<modelIdentifier>_pythonfmu.so``. The shim forwards every FMI 2.0 call and
+returns fmi2Error for a call that the real library answered with fmi2OK or fmi2Warning while a
+message with status fmi2Error or worse was logged (design in the C file and docs/hosts.md). The
+win64 binary is pythonfmu's, unchanged: a Windows host still gets fmi2OK with the error logged.
+
+Without gcc (or on a build machine that is not linux x86_64, where gcc would not make a linux64
+binary) the build raises :class:`FmuBuildError` rather than falling back: an FMU whose statuses
+depend silently on the machine it was built on would make a master's error handling differ
+between builds of the same sources. A third party without a compiler opts out explicitly with
+``status_shim=False`` and gets pythonfmu's binary and statuses (fmi2OK + error log).
 """
 
 from __future__ import annotations
@@ -60,8 +76,10 @@ from __future__ import annotations
 import hashlib
 import importlib.util
 import json
+import platform
 import re
 import shutil
+import subprocess
 import sys
 import tempfile
 import zipfile
@@ -77,6 +95,13 @@ MODEL_DESCRIPTION = "modelDescription.xml"
 INPUT_ANNOTATION_TOOL = "railcosim"
 """Tool name of the vendor annotation that declares the FMU's input convention (read by
 ``railcosim_orchestrator.fmu.declared_input_convention``)."""
+
+STATUS_SHIM_SOURCE = Path(__file__).with_name("shim") / "fmi2_status_shim.c"
+"""C source of the linux64 status shim (see the module docstring)."""
+
+STATUS_SHIM_SUFFIX = "_pythonfmu"
+"""pythonfmu's linux64 library is renamed ``<modelIdentifier><suffix>.so`` behind the shim (the
+shim derives the name from its own file name)."""
 
 ADAPTER_PACKAGE = "railcosim_fmus.fmi_adapter"
 """Dotted name of the shared FMI adapter in the source tree (packed under a versioned name)."""
@@ -185,6 +210,7 @@ def build_fmu(
     can_get_and_set_fmu_state: bool = True,
     adapter: Path | str | None = None,
     input_convention: str | None = "end-of-step",
+    status_shim: bool = True,
 ) -> Path:
     """Build a co-simulation FMU from a pythonfmu ``script`` into ``out_dir``; return its path.
 
@@ -203,10 +229,13 @@ def build_fmu(
             (``railcosim_orchestrator.fmu.declared_input_convention``): ``"end-of-step"`` (default:
             the project's FMUs take end-of-step values and interpolate from the previous step's),
             another input mode of the master, or None to declare nothing (a standard FMU).
+        status_shim: put the status shim in front of pythonfmu's linux64 library so that refused
+            calls return fmi2Error (module docstring); False keeps pythonfmu's binary alone.
 
     Raises:
-        FmuBuildError: the script or a package is missing, or the built FMU fails
-            ``fmpy validate`` (every problem is listed).
+        FmuBuildError: the script or a package is missing, gcc is missing or fails while
+            ``status_shim`` is True, or the built FMU fails ``fmpy validate`` (every problem is
+            listed).
     """
     from pythonfmu import FmuBuilder
     from railcosim_orchestrator.settings import INPUT_MODES
@@ -282,6 +311,8 @@ def build_fmu(
                     del sys.modules[name]
 
         _rewrite_model_description(built, units, input_convention)
+        if status_shim:
+            add_status_shim(built, temp_dir / "shim")
         problems = validate(built)
         if problems:
             raise FmuBuildError(
@@ -290,6 +321,68 @@ def build_fmu(
         target = out_dir / built.name
         shutil.move(str(built), target)
     return target
+
+
+def compile_status_shim(target: Path | str) -> Path:
+    """Compile :data:`STATUS_SHIM_SOURCE` into the shared library ``target``; return it.
+
+    Raises:
+        FmuBuildError: not a linux x86_64 machine, gcc missing, or the compilation failed.
+    """
+    target = Path(target)
+    machine = f"{platform.system()} {platform.machine()}"
+    if machine != "Linux x86_64":
+        raise FmuBuildError(f"the status shim is a linux64 binary and this machine is {machine}: "
+                            "build on linux x86_64, or pass status_shim=False to keep "
+                            "pythonfmu's statuses (fmi2OK with the error logged)")
+    gcc = shutil.which("gcc")
+    if gcc is None:
+        raise FmuBuildError("gcc not found on PATH: it compiles the FMU's status shim "
+                            f"({STATUS_SHIM_SOURCE.name}); install gcc, or pass "
+                            "status_shim=False to keep pythonfmu's statuses (fmi2OK with the "
+                            "error logged)")
+    target.parent.mkdir(parents=True, exist_ok=True)
+    done = subprocess.run([gcc, "-shared", "-fPIC", "-O2", "-fvisibility=hidden", "-o",
+                           str(target), str(STATUS_SHIM_SOURCE), "-ldl"],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise FmuBuildError(f"gcc could not compile {STATUS_SHIM_SOURCE.name} "
+                            f"(exit {done.returncode}):\n{done.stderr[-2000:]}")
+    return target
+
+
+def add_status_shim(fmu: Path, work_dir: Path) -> None:
+    """Put the status shim in front of pythonfmu's linux64 library in ``fmu`` (in place)."""
+    entries = _read_entries(fmu)
+    root = ElementTree.fromstring(entries[MODEL_DESCRIPTION])
+    co_simulation = root.find("CoSimulation")
+    identifier = None if co_simulation is None else co_simulation.get("modelIdentifier")
+    if not identifier:
+        raise FmuBuildError(f"{fmu.name}: modelDescription.xml names no CoSimulation "
+                            "modelIdentifier")
+    library = f"binaries/linux64/{identifier}.so"
+    if library not in entries:
+        raise FmuBuildError(f"{fmu.name}: pythonfmu wrote no {library}")
+    shim = compile_status_shim(work_dir / f"{identifier}.so")
+    renamed: dict[str, bytes] = {}
+    for name, data in entries.items():
+        if name == library:
+            renamed[f"binaries/linux64/{identifier}{STATUS_SHIM_SUFFIX}.so"] = data
+            renamed[library] = shim.read_bytes()
+        else:
+            renamed[name] = data
+    _write_entries(fmu, renamed)
+
+
+def _read_entries(fmu: Path) -> dict[str, bytes]:
+    with zipfile.ZipFile(fmu) as archive:
+        return {info.filename: archive.read(info) for info in archive.infolist()}
+
+
+def _write_entries(fmu: Path, entries: Mapping[str, bytes]) -> None:
+    with zipfile.ZipFile(fmu, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for name, data in entries.items():
+            archive.writestr(name, data)
 
 
 def validate(fmu: Path | str) -> list[str]:
@@ -409,8 +502,7 @@ def _rewrite_model_description(fmu: Path, units: Mapping[str, str],
                                input_convention: str | None = None) -> None:
     """Add units and UnitDefinitions, the input-convention vendor annotation, and rebuild
     ModelStructure in the FMU's XML in place."""
-    with zipfile.ZipFile(fmu) as archive:
-        entries = {info.filename: archive.read(info) for info in archive.infolist()}
+    entries = _read_entries(fmu)
     root = ElementTree.fromstring(entries[MODEL_DESCRIPTION])
 
     variables = root.find("ModelVariables")
@@ -484,6 +576,4 @@ def _rewrite_model_description(fmu: Path, units: Mapping[str, str],
 
     ElementTree.indent(root, space="  ")
     entries[MODEL_DESCRIPTION] = ElementTree.tostring(root, encoding="UTF-8", xml_declaration=True)
-    with zipfile.ZipFile(fmu, "w", compression=zipfile.ZIP_DEFLATED) as archive:
-        for name, data in entries.items():
-            archive.writestr(name, data)
+    _write_entries(fmu, entries)

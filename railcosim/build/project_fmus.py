@@ -5,8 +5,9 @@ not ask the user to run ``railcosim build`` first, nor run stale FMUs after the 
 changed (in an editable install it changes under the user's feet). :func:`ensure_project_fmus`
 therefore keeps the built FMUs in a folder together with a fingerprint of everything that goes
 into each of them (the pythonfmu script, every file of the packed packages, the extra
-resource files, the build code and the pythonfmu version) and rebuilds an FMU only when its
-fingerprint differs or the file is missing. A build costs about a second.
+resource files, the build code with the status shim's C source and the pythonfmu version) and
+rebuilds an FMU only when its fingerprint differs or the file is missing. A build costs about
+a second.
 
 The default folder is ``$RAILCOSIM_CACHE_DIR/fmus`` if that variable is set, else the user
 cache folder (``~/.cache/railcosim/fmus`` on Linux), next to the track FMU's modal cache.
@@ -24,6 +25,7 @@ from pathlib import Path
 from railcosim.build.fmubuild import (
     ADAPTER_PACKAGE,
     PROJECT_FMUS,
+    STATUS_SHIM_SOURCE,
     FmuSpec,
     build_project_fmu,
     package_directory,
@@ -76,6 +78,7 @@ def source_fingerprint(spec: FmuSpec) -> str:
         data = content.read_bytes() if isinstance(content, Path) else str(content).encode()
         add(f"resource/{name}", data)
     add("fmubuild", Path(__file__).with_name("fmubuild.py").read_bytes())
+    add("status shim", STATUS_SHIM_SOURCE.read_bytes())
     add("pythonfmu", version("pythonfmu").encode())
     return digest.hexdigest()
 
