@@ -19,6 +19,10 @@
  * library gets a copy of the host's callbacks whose logger records the status in the wrapper
  * (its componentEnvironment is the wrapper) and passes the already formatted message on to the
  * host's logger with the host's componentEnvironment (see recording_logger for the format).
+ * The real library is instantiated with logging on whatever the host asks (pythonfmu 0.7
+ * passes no message with logging off, so no error could be seen); the shim applies the host's
+ * loggingOn and fmi2SetDebugLogging itself, and always passes on messages of status fmi2Error
+ * or worse, so that an fmi2Error comes with its reason.
  *
  * Threads: one instance is used by one thread at a time (as FMI 2.0 allows hosts to assume);
  * the worst status is per wrapper, so instances in different threads do not interfere. The
@@ -175,6 +179,7 @@ typedef struct {
     fmi2CallbackFunctions host;             /* the host's callbacks, as given */
     fmi2CallbackFunctions towards_real;     /* what the real library got */
     char *instance_name;
+    fmi2Boolean host_logging;               /* loggingOn as the host last asked for it */
     fmi2Status worst;                       /* worst status logged in the current call */
 } Wrapper;
 
@@ -205,7 +210,9 @@ static void recording_logger(fmi2ComponentEnvironment environment, fmi2String in
     Wrapper *wrapper = (Wrapper *)environment;
     if (wrapper == NULL) return;
     if (status > wrapper->worst) wrapper->worst = status;
-    if (wrapper->host.logger == NULL) return;
+    /* The real library always logs (see fmi2Instantiate); the host's loggingOn applies here,
+     * except that the reason of an fmi2Error always reaches the host with the status. */
+    if (wrapper->host.logger == NULL || (!wrapper->host_logging && status < fmi2Error)) return;
     if (message == NULL) message = "";
     char formatted_buffer[2048], escaped_buffer[4096];
     char *formatted = formatted_buffer;
@@ -278,8 +285,11 @@ EXPORT fmi2Component fmi2Instantiate(fmi2String instance_name, fmi2Type type, fm
     wrapper->towards_real.logger = recording_logger;
     wrapper->towards_real.componentEnvironment = wrapper;
     wrapper->worst = fmi2OK;
+    wrapper->host_logging = logging_on;
+    /* pythonfmu 0.7 sends no message at all with logging off, and the shim reads the statuses
+     * of the messages: the real library always logs, and the shim filters for the host. */
     wrapper->component = real.fmi2Instantiate(instance_name, type, guid, resource_location,
-                                              &wrapper->towards_real, visible, logging_on);
+                                              &wrapper->towards_real, visible, 1);
     if (wrapper->component == NULL) {
         free(wrapper->instance_name);
         free(wrapper);
@@ -307,8 +317,20 @@ EXPORT void fmi2FreeInstance(fmi2Component c) {
         return checked(wrapper, real.function ARGS);                                          \
     }
 
-WRAP(fmi2SetDebugLogging, (fmi2Component c, fmi2Boolean on, size_t n, const fmi2String cats[]),
-     (wrapper->component, on, n, cats))
+/* The host's loggingOn is applied by the shim; the real library keeps logging (all categories
+ * when the host switches logging off, so that errors are still seen). */
+EXPORT fmi2Status fmi2SetDebugLogging(fmi2Component c, fmi2Boolean on, size_t n,
+                                      const fmi2String categories[]) {
+    Wrapper *wrapper = (Wrapper *)c;
+    if (wrapper == NULL) return fmi2Error;
+    if (real.fmi2SetDebugLogging == NULL)
+        return missing(wrapper, "fmi2 status shim: no fmi2SetDebugLogging");
+    wrapper->worst = fmi2OK;
+    fmi2Status status = on ? real.fmi2SetDebugLogging(wrapper->component, 1, n, categories)
+                           : real.fmi2SetDebugLogging(wrapper->component, 1, 0, NULL);
+    wrapper->host_logging = on;
+    return checked(wrapper, status);
+}
 WRAP(fmi2SetupExperiment, (fmi2Component c, fmi2Boolean tolerance_defined, fmi2Real tolerance,
                            fmi2Real start, fmi2Boolean stop_defined, fmi2Real stop),
      (wrapper->component, tolerance_defined, tolerance, start, stop_defined, stop))
