@@ -2,10 +2,12 @@
 
 Each test drives a built FMU through its raw FMI calls and asserts the status code the host sees
 and that a refused call changes nothing (outputs after it bit-identical to an instance that never
-received it). The status of a refusal is what pythonfmu 0.7 can return (see
-``fmus/fmi_adapter/glue.py``): fmi2OK with a logged error (status fmi2Error in the log) for
-sets, gets and mode calls, fmi2Discard for fmi2DoStep; never fmi2Fatal, and the instance stays
-usable. The track is 10 bays on a rigid base (modal model reduced once into a session folder).
+received it). A refused set, get or mode call returns fmi2Error with the reason logged (the
+adapter logs it with status fmi2Error, and the linux64 status shim that ``build_fmu`` puts in
+front of pythonfmu's library turns the call's fmi2OK into fmi2Error,
+``railcosim/build/shim/fmi2_status_shim.c``); a refused fmi2DoStep returns fmi2Discard; never
+fmi2Fatal, and the instance stays usable. The track is 10 bays on a rigid base (modal model
+reduced once into a session folder).
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ import math
 import shutil
 import subprocess
 import sys
+import zipfile
+from ctypes import c_char_p, c_double, c_int
 from pathlib import Path
 
 import pytest
@@ -28,8 +32,14 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
 )
+from fmpy.fmi2 import fmi2ValueReference as fmpy_vr
 
-from railcosim.build.fmubuild import adapter_fingerprint, package_directory
+from railcosim.build.fmubuild import (
+    STATUS_SHIM_SUFFIX,
+    adapter_fingerprint,
+    package_directory,
+    validate,
+)
 
 OK, DISCARD, ERROR = 0, 2, 3
 LOG: list[tuple[int, str]] = []
@@ -58,6 +68,18 @@ def status(call, *args) -> int:
     except FMICallException as error:
         return error.status
     return OK
+
+
+_C_TYPES = {"Real": c_double, "Integer": c_int, "Boolean": c_int, "String": c_char_p}
+
+
+def raw_get(fmu: FMU2Slave, kind: str, references: list[int]) -> tuple[int, list]:
+    """Status and values of ``fmi2Get<kind>``: fmpy's getters raise on fmi2Error and drop the
+    values the FMU wrote, so the C function is called with our own arrays."""
+    values = (_C_TYPES[kind] * len(references))()
+    vrs = (fmpy_vr * len(references))(*references)
+    code = status(getattr(fmu, f"fmi2Get{kind}"), fmu.component, vrs, len(references), values)
+    return code, list(values)
 
 
 class Instance:
@@ -154,11 +176,11 @@ def test_illegal_mode_calls_are_refused_and_change_nothing(kind, fmus, conforman
     t = _drive(reference, kind, 0.0, 5)
     assert _drive(tested, kind, 0.0, 5) == t
     LOG.clear()
-    assert status(tested.fmu.setupExperiment, None, 0.0) == OK
-    assert status(tested.fmu.enterInitializationMode) == OK
+    assert status(tested.fmu.setupExperiment, None, 0.0) == ERROR
+    assert status(tested.fmu.enterInitializationMode) == ERROR
     first, _ = _input_names(kind)
     tested.fmu.setReal([tested.ref[first]], [0.0])  # an input: still allowed while stepping
-    assert status(tested.fmu.exitInitializationMode) == OK
+    assert status(tested.fmu.exitInitializationMode) == ERROR
     refusals = errors()
     for call in ("fmi2SetupExperiment", "fmi2EnterInitializationMode",
                  "fmi2ExitInitializationMode"):
@@ -171,10 +193,10 @@ def test_illegal_mode_calls_are_refused_and_change_nothing(kind, fmus, conforman
     tested.fmu.terminate()
     LOG.clear()
     assert status(tested.fmu.doStep, t + 3 * H, H) == DISCARD
-    tested.fmu.setReal([tested.ref[first]], [123.0])
+    assert status(tested.fmu.setReal, [tested.ref[first]], [123.0]) == ERROR
     assert "after fmi2Terminate" in errors()
     assert tested.real(first) != 123.0
-    assert status(tested.fmu.terminate) == OK and "fmi2Terminate refused" in errors()
+    assert status(tested.fmu.terminate) == ERROR and "fmi2Terminate refused" in errors()
     for inst in (reference, tested):
         inst.free()
 
@@ -209,8 +231,8 @@ def _variable(inst: Instance, **conditions: str) -> str:
 def test_every_getter_and_setter_with_every_type_and_invalid_references(kind, fmus,
                                                                         conformance_cache):
     """Each fmi2Get/Set* on a variable of another type, on an unknown value reference, on an
-    output and (while stepping) on a fixed parameter: fmi2OK, an error naming the variable and
-    the setter to use, nothing set, instance still steps."""
+    output and (while stepping) on a fixed parameter: fmi2Error, an error naming the variable
+    and the setter to use, nothing set, instance still steps."""
     inst = _start(kind, fmus[kind], conformance_cache)
     fmu, ref = inst.fmu, inst.ref
     integer = _variable(inst, type="Integer", causality="parameter") if kind == "track" else \
@@ -225,38 +247,123 @@ def test_every_getter_and_setter_with_every_type_and_invalid_references(kind, fm
     for setter_type, (setter, value) in setters.items():
         for name in (integer, real_parameter):
             if inst.type[name] != setter_type:
-                assert status(setter, [ref[name]], [value]) == OK
+                assert status(setter, [ref[name]], [value]) == ERROR
                 assert f"{name} (value reference {ref[name]}) is of type {inst.type[name]}: " \
                        f"set it with fmi2Set{inst.type[name]}" in errors()
-        assert status(setter, [99999], [value]) == OK
+        assert status(setter, [99999], [value]) == ERROR
         assert "value reference 99999 ignored: no such variable" in errors()
     assert fmu.getInteger([ref[integer]])[0] == before[integer]
     assert fmu.getReal([ref[real_parameter]])[0] == before[real_parameter]
     # getters: wrong type / unknown reference read a neutral value with an error logged
     LOG.clear()
-    assert math.isnan(fmu.getReal([ref[integer]])[0])
-    assert fmu.getInteger([ref[real_parameter]])[0] == 0
-    assert fmu.getBoolean([99999])[0] is False or fmu.getBoolean([99999])[0] == 0
-    assert fmu.getString([ref[real_parameter]])[0] in (b"", "")
+    code, (real,) = raw_get(fmu, "Real", [ref[integer]])
+    assert code == ERROR and math.isnan(real)
+    assert raw_get(fmu, "Integer", [ref[real_parameter]]) == (ERROR, [0])
+    assert raw_get(fmu, "Boolean", [99999]) == (ERROR, [0])
+    assert raw_get(fmu, "String", [ref[real_parameter]]) == (ERROR, [b""])
     assert errors().count("read it with fmi2Get") == 3
+    # the valid elements of a mixed call are read (and the call is still an error)
+    code, values = raw_get(fmu, "Real", [ref[real_parameter], 99999])
+    assert code == ERROR and values[0] == before[real_parameter] and math.isnan(values[1])
     # an output and a NaN parameter are refused
     LOG.clear()
-    fmu.setReal([ref[output]], [1.0])
-    fmu.setReal([ref[real_parameter]], [math.nan])
+    assert status(fmu.setReal, [ref[output]], [1.0]) == ERROR
+    assert status(fmu.setReal, [ref[real_parameter]], [math.nan]) == ERROR
     assert f"{output} has causality output: it cannot be set" in errors()
     assert f"{real_parameter} = nan: a parameter must be finite" in errors()
     assert fmu.getReal([ref[real_parameter]])[0] == before[real_parameter]
     if kind == "track":  # a String parameter through fmi2SetReal (CoFmuPy's start values)
-        assert status(fmu.setReal, [ref["subsoil"]], [0.0]) == OK
+        assert status(fmu.setReal, [ref["subsoil"]], [0.0]) == ERROR
         assert fmu.getString([ref["subsoil"]])[0] == b"rigid"
     fmu.exitInitializationMode()
     LOG.clear()
-    fmu.setReal([ref[real_parameter]], [before[real_parameter] * 2])
+    assert status(fmu.setReal, [ref[real_parameter]], [before[real_parameter] * 2]) == ERROR
     assert f"{real_parameter} is a fixed parameter: it cannot change after " \
            "fmi2ExitInitializationMode" in errors()
     assert fmu.getReal([ref[real_parameter]])[0] == before[real_parameter]
     assert _drive(inst, kind, 0.0, 2) == pytest.approx(2 * H)
     inst.free()
+
+
+def test_failed_initialisation_returns_error_with_its_reason_and_can_be_corrected(
+        fmus, conformance_cache):
+    """An invalid parameter value that only the initialisation can judge (a negative unsprung
+    mass, finite so the setter takes it): fmi2ExitInitializationMode returns fmi2Error with the
+    reason logged, fmi2DoStep is discarded naming it; with the value corrected the exit succeeds
+    and the run is bit-identical to an instance that never had the bad value."""
+    reference = _start("vehicle", fmus["vehicle"], conformance_cache, "ref")
+    tested = _start("vehicle", fmus["vehicle"], conformance_cache, "test")
+    vr = tested.ref["unsprung_mass"]
+    good = tested.real("unsprung_mass")
+    LOG.clear()
+    assert status(tested.fmu.setReal, [vr], [-1.0]) == OK
+    assert status(tested.fmu.exitInitializationMode) == ERROR
+    assert "initialisation failed: unsprung_mass = -1.0: must be > 0" in errors()
+    assert status(tested.fmu.doStep, 0.0, H) == DISCARD
+    assert status(tested.fmu.setReal, [vr], [good]) == OK
+    for inst in (reference, tested):
+        assert status(inst.fmu.exitInitializationMode) == OK
+    assert _drive(tested, "vehicle", 0.0, 3) == _drive(reference, "vehicle", 0.0, 3)
+    assert tested.outputs() == reference.outputs()
+    for inst in (reference, tested):
+        inst.free()
+
+
+def test_with_logging_off_an_error_still_comes_with_its_reason(fmus):
+    """loggingOn = fmi2False: pythonfmu 0.7 alone would send no message (and the shim could see
+    no error); the shim keeps the real library logging, drops the info messages for the host
+    and passes on the reason of each fmi2Error."""
+    inst = Instance.__new__(Instance)
+    inst.description = read_model_description(str(fmus["vehicle"]))
+    inst.unzipped = extract(str(fmus["vehicle"]))
+    inst.fmu = FMU2Slave(guid=inst.description.guid, unzipDirectory=inst.unzipped,
+                         modelIdentifier=inst.description.coSimulation.modelIdentifier,
+                         instanceName="quiet")
+    LOG.clear()
+    inst.fmu.instantiate(callbacks=CALLBACKS, loggingOn=False)
+    inst.fmu.setupExperiment(startTime=0.0)  # the adapter logs its version (info) here
+    assert status(inst.fmu.setReal, [99999], [1.0]) == ERROR
+    assert [s for s, _ in LOG] == [ERROR]
+    assert "value reference 99999 ignored: no such variable" in errors()
+    inst.free()
+
+
+_FMI2_CS_FUNCTIONS = (
+    "fmi2GetTypesPlatform fmi2GetVersion fmi2SetDebugLogging fmi2Instantiate fmi2FreeInstance "
+    "fmi2SetupExperiment fmi2EnterInitializationMode fmi2ExitInitializationMode fmi2Terminate "
+    "fmi2Reset fmi2GetReal fmi2GetInteger fmi2GetBoolean fmi2GetString fmi2SetReal "
+    "fmi2SetInteger fmi2SetBoolean fmi2SetString fmi2GetFMUstate fmi2SetFMUstate "
+    "fmi2FreeFMUstate fmi2SerializedFMUstateSize fmi2SerializeFMUstate fmi2DeSerializeFMUstate "
+    "fmi2GetDirectionalDerivative fmi2SetRealInputDerivatives fmi2GetRealOutputDerivatives "
+    "fmi2DoStep fmi2CancelStep fmi2GetStatus fmi2GetRealStatus fmi2GetIntegerStatus "
+    "fmi2GetBooleanStatus fmi2GetStringStatus"
+).split()
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_built_fmu_holds_the_shim_and_pythonfmus_library_and_validates(kind, fmus, tmp_path):
+    """The zip holds the shim as ``binaries/linux64/<id>.so`` exporting all 34 functions of the
+    FMI 2.0 co-simulation API, pythonfmu's library byte for byte as ``<id>_pythonfmu.so``, and
+    pythonfmu's win64 binary unchanged; ``fmpy validate`` reports no problem."""
+    import ctypes
+
+    identifier = read_model_description(str(fmus[kind])).coSimulation.modelIdentifier
+    pythonfmu_binaries = package_directory("pythonfmu") / "resources" / "binaries"
+    with zipfile.ZipFile(fmus[kind]) as archive:
+        names = {n for n in archive.namelist() if n.startswith("binaries/")}
+        assert names == {f"binaries/linux64/{identifier}.so",
+                         f"binaries/linux64/{identifier}{STATUS_SHIM_SUFFIX}.so",
+                         f"binaries/win64/{identifier}.dll"}
+        assert archive.read(f"binaries/linux64/{identifier}{STATUS_SHIM_SUFFIX}.so") == (
+            pythonfmu_binaries / "linux64" / "libpythonfmu-export.so").read_bytes()
+        assert archive.read(f"binaries/win64/{identifier}.dll") == (
+            pythonfmu_binaries / "win64" / "pythonfmu-export.dll").read_bytes()
+        archive.extract(f"binaries/linux64/{identifier}.so", tmp_path)
+    # Loading the shim alone loads nothing else (the real library is opened at the first call).
+    shim = ctypes.CDLL(str(tmp_path / "binaries" / "linux64" / f"{identifier}.so"))
+    assert [name for name in _FMI2_CS_FUNCTIONS if not hasattr(shim, name)] == []
+    assert len(_FMI2_CS_FUNCTIONS) == 34
+    assert validate(fmus[kind]) == []
 
 
 @pytest.mark.parametrize("kind", KINDS)

@@ -285,6 +285,14 @@ def build_fmu(
         # there, last on the path so that every other package still comes from the source
         # tree (a staged copy imported now would stay in sys.modules after the folder is gone).
         sys.path.append(str(resources))
+        # pythonfmu's builder takes its binaries (and its own .py files) from the folder of the
+        # pythonfmu module imported in this process. After a project FMU was loaded here, that
+        # is the copy packed in the FMU's resources, which has no binaries (the FMU then came
+        # out without any binary): build from the installed distribution's folder.
+        import pythonfmu.builder as pythonfmu_builder
+
+        builder_folder = pythonfmu_builder.HERE
+        pythonfmu_builder.HERE = _installed_pythonfmu_folder()
         try:
             units = _variable_units(staged_script, resources)
             built = Path(
@@ -300,6 +308,7 @@ def build_fmu(
         except Exception as error:  # pythonfmu raises plain exceptions of many types
             raise FmuBuildError(f"pythonfmu could not build {script.name}: {error}") from error
         finally:
+            pythonfmu_builder.HERE = builder_folder
             # The builder leaves the script folder on sys.path and the script in sys.modules;
             # the FMU must later import its own packed copy, not this staged one.
             sys.path[:] = saved_path
@@ -321,6 +330,19 @@ def build_fmu(
         target = out_dir / built.name
         shutil.move(str(built), target)
     return target
+
+
+def _installed_pythonfmu_folder() -> Path:
+    """Folder of the installed pythonfmu package (holding ``resources/binaries``)."""
+    from importlib.metadata import PackageNotFoundError, distribution
+
+    try:
+        folder = Path(str(distribution("pythonfmu").locate_file("pythonfmu")))
+    except PackageNotFoundError as error:
+        raise FmuBuildError("pythonfmu is not installed") from error
+    if not (folder / "resources" / "binaries").is_dir():
+        raise FmuBuildError(f"the installed pythonfmu ({folder}) has no resources/binaries")
+    return folder
 
 
 def compile_status_shim(target: Path | str) -> Path:
@@ -362,7 +384,8 @@ def add_status_shim(fmu: Path, work_dir: Path) -> None:
                             "modelIdentifier")
     library = f"binaries/linux64/{identifier}.so"
     if library not in entries:
-        raise FmuBuildError(f"{fmu.name}: pythonfmu wrote no {library}")
+        raise FmuBuildError(f"{fmu.name}: pythonfmu wrote no {library} "
+                            f"({sorted(n for n in entries if n.startswith('binaries/'))})")
     shim = compile_status_shim(work_dir / f"{identifier}.so")
     renamed: dict[str, bytes] = {}
     for name, data in entries.items():
