@@ -1,8 +1,10 @@
 """A host that does not link libpython needs it preloaded for the pythonfmu FMUs (issue 8).
 
-pythonfmu's binary (``binaries/linux64/<model>.so``) leaves every Python C-API symbol
+pythonfmu's binary (``binaries/linux64/<model>_pythonfmu.so``) leaves every Python C-API symbol
 undefined: it expects the host process to provide libpython. Python hosts (fmpy, libcosimpy,
-the project master) do; a C or C++ tool does not, and ``dlopen`` of the FMU fails. The FMU
+the project master) do; a C or C++ tool does not, and loading it fails (the status shim in
+front of it, ``binaries/linux64/<model>.so``, loads; its fmi2Instantiate returns NULL with
+dlopen's "undefined symbol" reason logged for ``<model>_pythonfmu.so``). The FMU
 then works once libpython is preloaded (``LD_PRELOAD``) and the embedded interpreter finds
 the Python installation and the packages the FMU imports (numpy, scipy, pythonfmu):
 ``PYTHONHOME`` = that Python's prefix (sys.base_prefix) and ``PYTHONPATH`` = its
@@ -73,9 +75,14 @@ def test_c_host_needs_libpython_preloaded(c_host, vehicle_fmu, tmp_path):
     base = {key: value for key, value in os.environ.items()
             if key not in ("LD_PRELOAD", "PYTHONHOME", "PYTHONPATH")}
 
+    # The host loads the status shim (binaries/linux64/<id>.so, no Python symbols); the shim
+    # loads pythonfmu's library at fmi2Instantiate, which then fails with the reason logged.
     without = run_host(c_host, vehicle_fmu, tmp_path / "a", base)
-    assert without.returncode == 2, without.stdout + without.stderr
-    assert "undefined symbol: _Py" in without.stderr or "undefined symbol: Py" in without.stderr
+    assert without.returncode == 3, without.stdout + without.stderr
+    printed = without.stdout + without.stderr
+    assert "fmi2Instantiate returned NULL" in printed
+    assert "_pythonfmu.so: undefined symbol: _Py" in printed or \
+        "_pythonfmu.so: undefined symbol: Py" in printed
 
     paths = [p for p in (*site.getsitepackages(), sysconfig.get_paths()["purelib"])
              if Path(p).is_dir()]

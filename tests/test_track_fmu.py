@@ -126,7 +126,10 @@ def running_track(path: Path, parameters: dict, x=(9.0, 6.1), force=(0.0, 0.0),
         track.set_inputs(x, force)
         yield track
     finally:
-        fmu.terminate()
+        try:
+            fmu.terminate()
+        except FMICallException as refused:  # not stepping (e.g. a failed initialisation)
+            assert refused.status == ERROR
         fmu.freeInstance()
         shutil.rmtree(unzipped, ignore_errors=True)
 
@@ -494,7 +497,10 @@ def test_parameters_are_fixed_after_initialisation(track_fmu, ci_track):
         track.fmu.exitInitializationMode()
         before = track.get("contact[1].rail_z")
         FMU_LOG.clear()
-        track.set_parameters(pad_stiffness=1e8, subsoil="soft")
+        for name, value in (("pad_stiffness", 1e8), ("subsoil", "soft")):
+            with pytest.raises(FMICallException) as refused:
+                track.set_parameters(**{name: value})
+            assert refused.value.status == ERROR
         assert "pad_stiffness is a fixed parameter" in logged(ERROR)
         assert "subsoil is a fixed parameter" in logged(ERROR)
         assert track.get("pad_stiffness") == [500e6]
@@ -508,7 +514,9 @@ def test_invalid_parameters_make_every_step_discard_with_the_reason(track_fmu, c
     values, *_ = ci_track("stiff")
     with running_track(track_fmu, {**values, "probe_sleeper": 31}) as track:
         FMU_LOG.clear()
-        track.fmu.exitInitializationMode()
+        with pytest.raises(FMICallException) as failed:
+            track.fmu.exitInitializationMode()
+        assert failed.value.status == ERROR
         assert "sleeper index = 31: must be an integer in 1..30" in logged(ERROR)
         with pytest.raises(FMICallException) as failure:
             track.fmu.doStep(0.0, 1e-4)

@@ -103,7 +103,10 @@ def running_vehicle(path: Path, rail_z=(0.0, 0.0), start_time: float = 0.0, name
         vehicle.set_rail(rail_z, (0.0, 0.0))
         yield vehicle
     finally:
-        fmu.terminate()
+        try:
+            fmu.terminate()
+        except FMICallException as refused:  # not stepping (e.g. a failed initialisation)
+            assert refused.status == ERROR
         fmu.freeInstance()
         shutil.rmtree(unzipped, ignore_errors=True)
 
@@ -277,11 +280,14 @@ def test_discard_reports_the_reason_and_leaves_the_fmu_usable(vehicle_fmu, spoil
 
 def test_errors_are_logged_not_raised(vehicle_fmu):
     # pythonfmu 0.7 turns a Python exception into fmi2Fatal and deletes the instance (the next
-    # call would crash the process), so the FMU logs errors and carries on instead.
+    # call would crash the process), so the FMU logs errors and carries on instead; the status
+    # shim returns fmi2Error for the call (railcosim/build/shim/fmi2_status_shim.c).
     with running_vehicle(vehicle_fmu) as vehicle:
         vehicle.fmu.exitInitializationMode()
         FMU_LOG.clear()
-        vehicle.set(primary_stiffness=1.0e6)  # fixed parameter: rejected, not fatal
+        with pytest.raises(FMICallException) as refused:
+            vehicle.set(primary_stiffness=1.0e6)  # fixed parameter: rejected, not fatal
+        assert refused.value.status == ERROR
         assert "primary_stiffness is a fixed parameter" in logged(ERROR)
         assert vehicle.get("primary_stiffness") == [1.45e6]
         vehicle.fmu.doStep(0.0, 1e-4)  # still fully usable
@@ -292,9 +298,15 @@ def test_invalid_parameters_make_every_step_discard_with_the_reason(vehicle_fmu)
     with running_vehicle(vehicle_fmu) as vehicle:
         FMU_LOG.clear()
         vehicle.set(axle_load=1000.0)  # lighter than the frame: negative carbody share
-        vehicle.fmu.exitInitializationMode()
+        with pytest.raises(FMICallException) as failed:
+            vehicle.fmu.exitInitializationMode()
+        assert failed.value.status == ERROR
         assert "axle_load = 1000.0" in logged(ERROR)
-        assert math.isnan(vehicle.get("contact[1].force")[0])
+        # no initial state: the output reads NaN, refused with fmi2Error (fmpy raises)
+        with pytest.raises(FMICallException) as unreadable:
+            vehicle.get("contact[1].force")
+        assert unreadable.value.status == ERROR
+        assert "reading contact[1].force failed, nan returned" in logged(ERROR)
         with pytest.raises(FMICallException) as failure:
             vehicle.fmu.doStep(0.0, 1e-4)
         assert failure.value.status == DISCARD
