@@ -36,10 +36,17 @@ them. After any refusal the instance stays usable.
 
 What status the host sees (measured with pythonfmu 0.7.0 and fmpy's FMU2Slave): pythonfmu's C
 layer returns fmi2OK from every set, get, setup and mode call whatever the Python method
-returns, and fmi2Fatal (instance dead) if it raises; it has no path to fmi2Error. The refusals
-above are therefore fmi2OK with an error message in the log, except fmi2DoStep, which returns
-fmi2Discard (``do_step`` returning False; pythonfmu's fmi2Terminated flag then stays true, which
-a master must ignore for these FMUs). No exception ever leaves a callback of this module.
+returns, and fmi2Fatal (instance dead) if it raises; it has no path to fmi2Error. This module
+therefore refuses by logging with status fmi2Error (and only for a refusal or a failure: the
+adapter's version line is logged with status fmi2OK), and the linux64 status shim that
+``railcosim.build.fmubuild`` puts in front of pythonfmu's library
+(``railcosim/build/shim/fmi2_status_shim.c``) returns fmi2Error for a call during which such a
+message was logged. On linux64 the refusals above are fmi2Error with the reason logged; with
+pythonfmu's binary alone (win64, or an FMU built with ``status_shim=False``) they are fmi2OK
+with the same message. fmi2DoStep returns fmi2Discard (``do_step`` returning False;
+pythonfmu's fmi2Terminated flag then stays true, which a master must ignore for these FMUs),
+with the reason logged with status fmi2Discard so that the shim leaves it a discard. No
+exception ever leaves a callback of this module.
 
 fmi2GetFMUstate saves the mode with the core's snapshot, fmi2SetFMUstate restores both (a state
 saved while stepping can be restored after fmi2Terminate and stepping goes on); restoring
