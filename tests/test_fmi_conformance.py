@@ -165,8 +165,9 @@ KINDS = ("vehicle", "track")
 @pytest.mark.parametrize("kind", KINDS)
 def test_illegal_mode_calls_are_refused_and_change_nothing(kind, fmus, conformance_cache):
     """A second setupExperiment / enterInitializationMode / exitInitializationMode after
-    stepping (CoFmuPy's restart) and doStep before initialisation or after terminate are refused
-    with a logged error; the run continues bit-identically to one without them."""
+    stepping (CoFmuPy's restart), a set and a second terminate after terminate return fmi2Error
+    with the reason logged, doStep before initialisation or after terminate fmi2Discard; the run
+    continues bit-identically to one without them."""
     reference = _start(kind, fmus[kind], conformance_cache, "ref")
     tested = _start(kind, fmus[kind], conformance_cache, "test")
     LOG.clear()
