@@ -245,6 +245,16 @@ def build_fmu(
                             f"{', '.join(INPUT_MODES)} or None")
 
     packages = tuple(packages)
+    # Import the packages to pack from where they are installed before anything of the staged
+    # copy is on sys.path: building instantiates the slave from the staged resources, and a
+    # package first imported then would be taken from the staged folder (a namespace portion
+    # that precedes an editable install's) and left in sys.modules after that folder is deleted.
+    for package in packages:
+        try:
+            importlib.import_module(package)
+        except ImportError as error:
+            raise FmuBuildError(f"package {package!r} to pack cannot be imported: {error}") \
+                from error
     script = Path(script).resolve()
     if not script.is_file():
         raise FmuBuildError(f"FMU script {script} does not exist")
@@ -282,15 +292,6 @@ def build_fmu(
         # loaded FMU's script refers to them, and pythonfmu re-executes that script in its
         # module's namespace at every fmi2Instantiate (see docs/hosts.md, pythonfmu 0.7).
         imported_before = set(sys.modules)
-        # Import the packed packages from the source tree first: with the staged resources on
-        # the path, a package not yet imported could otherwise come from the staged copy (it
-        # did for railcosim_fmus.track_ground with the editable install), whose folder is
-        # deleted after the build while the module stays in sys.modules.
-        for package in packages:
-            try:
-                importlib.import_module(package)
-            except Exception as error:
-                raise FmuBuildError(f"package {package!r} cannot be imported: {error}") from error
         # The versioned adapter exists only in the staged resources: make it importable from
         # there, last on the path so that every other package still comes from the source
         # tree (a staged copy imported now would stay in sys.modules after the folder is gone).
