@@ -27,6 +27,7 @@ from fmpy.fmi2 import (
     fmi2Discard,
 )
 
+from . import teardown  # noqa: F401  (registers the pythonfmu teardown workaround)
 from .errors import CouplingError, FmuCallError
 from .settings import INPUT_MODES
 from .slave import Capabilities, VariableInfo
