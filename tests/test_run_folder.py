@@ -2,7 +2,8 @@
 results folder unless told to overwrite it, writes into a fresh sibling folder and moves it into
 place at the end; a failed or interrupted run keeps its partial results, marked in summary.json.
 
-The case is a tiny real run (10 bays on a rigid base, 4 ms) so that the folder logic is checked
+The case is a tiny real run (16 bays on a rigid base, 4 ms, the wheels at the FMUs' default
+positions) so that the folder logic is checked
 on what the orchestrator really writes; the failures are provoked by stand-ins of the co-
 simulation that write a partial results file and raise, as the master does."""
 
@@ -27,15 +28,11 @@ progress = false
 name = "track"
 [fmu.parameters]
 subsoil = "rigid"
-bays = 10
+bays = 16
 irregularity = "none"
-probe_sleeper = 5
-probe_rail_x = 3.25
-probe_soil_x = 2.925
-
-[[fmu]]
-name = "vehicle"
-parameters = { first_wheel_position = 4.2023 }
+probe_sleeper = 8
+probe_rail_x = 5.2
+probe_soil_x = 4.875
 """
 
 

@@ -26,7 +26,7 @@ import numpy as np
 from railcosim_fmus.common.errors import ParameterError
 
 from railcosim.study.plots import column_csv, mark_times, new_figure, save_figure
-from railcosim.study.simulate import RunOutput, run_case
+from railcosim.study.simulate import COMPLETED, RunOutput, run_case
 
 __all__ = ["FIGURE_RUNS", "FigureFiles", "make_paper_figures", "reproduce_figures"]
 
@@ -229,6 +229,7 @@ def reproduce_figures(
     for number, (name, case) in enumerate(cases.items(), start=1):
         folder = directory / "runs" / case.name
         if reuse_runs and (folder / "summary.json").is_file() and \
+                json.loads((folder / "summary.json").read_text()).get("status") == COMPLETED and \
                 (folder / "case.toml").is_file() and \
                 (folder / "case.toml").read_text() == case.toml():
             if log is not None:
@@ -244,5 +245,6 @@ def reproduce_figures(
     figures = make_paper_figures(runs, directory)
     summary_file = directory / "summaries.json"
     summary_file.write_text(json.dumps(
-        {run.case.name: run.summary.to_dict() for run in runs.values()}, indent=2) + "\n")
+        {run.case.name: {"status": COMPLETED, **run.summary.to_dict()}
+         for run in runs.values()}, indent=2) + "\n")
     return PaperFigures(figures, runs, summary_file)
