@@ -275,14 +275,18 @@ class Master:
                 slave.set_value(slave.variables[var_name], value)
         for slave in self.slaves:
             slave.enter_initialization_mode()
-        # fixed-point sweeps over the initial values: outputs may depend on inputs
-        values = self._read_outputs()
+        # fixed-point sweeps over the initial values: outputs may depend on inputs. An FMU
+        # may refuse to give outputs for its own start inputs (e.g. a track whose default
+        # wheel positions lie beyond a short track): its first values are then unknown (NaN)
+        # until the sweep has set its inputs, and unknown values are not passed on.
+        values = self._read_outputs(tolerate_errors=True)
         for _sweep in range(max_sweeps):
             before = values.copy()
             for j, slave in enumerate(self.slaves):
                 vrs, idx, _ = self._inputs[j]
-                if vrs:
-                    slave.set_real(vrs, values[idx].tolist())
+                known = [k for k, i in enumerate(idx) if np.isfinite(values[i])]
+                if known:
+                    slave.set_real([vrs[k] for k in known], values[idx[known]].tolist())
                 out_vrs, ks = self._outputs[j]
                 if out_vrs:
                     values[ks] = slave.get_real(out_vrs)
@@ -302,12 +306,20 @@ class Master:
         self._history.append((t0, self.values.copy()))
         self.initialized = True
 
-    def _read_outputs(self) -> np.ndarray:
+    def _read_outputs(self, tolerate_errors: bool = False) -> np.ndarray:
+        """Every connected output; with ``tolerate_errors`` an FMU that refuses (FmuCallError)
+        gives NaN for its outputs instead (the first read of the initialisation)."""
         values = np.zeros(len(self._sources))
         for j, slave in enumerate(self.slaves):
             vrs, ks = self._outputs[j]
             if vrs:
-                values[ks] = slave.get_real(vrs)
+                try:
+                    values[ks] = slave.get_real(vrs)
+                except FmuCallError as error:
+                    if not tolerate_errors:
+                        raise
+                    log.info("initial outputs of '%s' not available yet: %s", slave.name, error)
+                    values[ks] = np.nan
         return values
 
     def read_records(self) -> np.ndarray:

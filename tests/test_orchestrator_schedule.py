@@ -383,3 +383,38 @@ def test_initial_sweeps_settle_at_the_coupling_tolerance(wobble, warns, caplog):
     # a sweep sets a's input once: settled after the second sweep (the first one moves the
     # values from the start values), or all 10 sweeps when the values never settle
     assert a_sets == (10 if warns else 2)
+
+
+class _RefusesUntilSet(FakeSlave):
+    """A slave whose outputs are undefined (FmuCallError, as an FMU's fmi2Error) until the
+    master has set its input: a track FMU whose default wheel positions are off a short track."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.input_set = False
+
+    def set_real(self, vrs, values):
+        self.input_set = True
+        super().set_real(vrs, values)
+
+    def get_real(self, vrs):
+        if not self.input_set:
+            from railcosim_orchestrator.errors import FmuCallError
+
+            raise FmuCallError(f"FMU '{self.name}': fmi2GetReal failed with status 3 (error)")
+        return super().get_real(vrs)
+
+
+def test_initialisation_waits_for_an_fmu_that_needs_its_inputs_first():
+    """The first read of the initialisation tolerates an FMU that refuses outputs for its start
+    inputs: its values are unknown (not passed on) until the sweep has set its inputs, and the
+    sweeps then settle as usual; outside the first read such a refusal is an error."""
+    log: list = []
+    track = _RefusesUntilSet("a", ["u"], ["y"], log)
+    _, vehicle = fake_pair(log)
+    master = Master([track, vehicle], LOOP, StepControl(0.1), CouplingSettings(), 0.0, 1.0)
+    master.initialize(max_sweeps=10)
+    assert np.all(np.isfinite(master.values))
+    # the vehicle never got a NaN input: its inputs were only set from known values
+    vehicle_inputs = [d for s, c, d in log if s == "b" and c == "set_real"]
+    assert vehicle_inputs and all(np.isfinite(v) for d in vehicle_inputs for v in d.values())
