@@ -10,6 +10,7 @@ see :mod:`railcosim_fmus.common.errors` for the hierarchy and the reason it live
 from __future__ import annotations
 
 from railcosim_fmus.common.errors import ParameterError, RailcosimError, SolverError
+from railcosim_fmus.track_ground.cache import CacheFileError
 from railcosim_fmus.track_ground.profile import ProfileFileError
 from railcosim_fmus.vehicle.model import VehicleStepError
 from railcosim_orchestrator.errors import (
@@ -25,6 +26,7 @@ from railcosim.reference.case import CaseDefinitionError
 from railcosim.study.summary import SummaryError
 
 __all__ = [
+    "CacheFileError",
     "CaseDefinitionError",
     "CaseError",
     "CouplingError",

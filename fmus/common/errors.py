@@ -16,6 +16,7 @@ The hierarchy (``railcosim.errors`` lists it with the classes themselves):
   - ``SolverError`` (RuntimeError): a solver of the model did not converge;
   - ``VehicleStepError`` (ValueError): a vehicle step or initialisation cannot be done;
   - ``ProfileFileError`` (ValueError): an unreadable irregularity profile file;
+  - ``CacheFileError`` (ValueError): a damaged or foreign modal cache file (recomputed);
   - ``CouplingError`` (ValueError): problems of a coupled system, before anything runs;
     - ``CaseError``: problems of a case file;
   - ``SettingsError`` (ValueError): an invalid setting of the master or its outputs;
