@@ -203,7 +203,9 @@ def _write_irregularity(case: RunCase, path: Path) -> Path | None:
 def _time_reached(results: Path) -> float | None:
     """The last output time in a results.csv being written (None if there is none)."""
     try:
-        lines = results.read_text().strip().splitlines()
+        with open(results, "rb") as file:  # only the tail: the file may be long
+            file.seek(max(0, file.seek(0, os.SEEK_END) - 65536))
+            lines = file.read().decode(errors="replace").strip().splitlines()
         return float(lines[-1].split(",", 1)[0]) if len(lines) > 1 else None
     except (OSError, ValueError, IndexError):
         return None
