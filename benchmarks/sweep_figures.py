@@ -8,8 +8,9 @@ The sweep files are cases/sweeps/speed_stiff_soft.toml and cases/sweeps/irregula
 missing points; --redraw only draws from the tables there.
 
 Q at 99.85 %: the 99.85 % quantile of each wheel's vertical force over the evaluation window.
-If the runs' summary.json has such a metric (a column whose name holds '99.85' or '9985')
-that one is drawn; otherwise it is computed here from the kept time series (the raw force,
+If the runs' summary.json has the metric (``metrics.contact_force.wheel_<k>.Q.p99_85_N``:
+the force low-pass filtered at 20 Hz, EN 14363's way, railcosim.study.metrics) that one is
+drawn; otherwise (tables from before the metrics existed) it is computed here from the kept time series (the raw force,
 without EN 14363's filtering and track sections) and the figure says so.
 
 Run: python benchmarks/sweep_figures.py [--workers 2] [--work results/sweep_figures]
@@ -47,10 +48,10 @@ def _run(name: str, work: Path, workers: int, fmu_dir: Path | None) -> Path:
 
 
 def _q_column(columns: tuple[str, ...], wheel: int) -> str | None:
-    for column in columns:
-        if f"wheel_{wheel}" in column and ("99.85" in column or "9985" in column):
-            return column
-    return None
+    """The table column of wheel ``wheel``'s EN 14363 Q at 99.85 % (the summary metric
+    ``metrics.contact_force.wheel_<k>.Q.p99_85_N``, railcosim.study.metrics), or None."""
+    name = f"metrics.contact_force.wheel_{wheel}.Q.p99_85_N"
+    return name if name in columns else None
 
 
 def _q_from_series(directory: Path, rows: list[dict]) -> list[list[float]]:
@@ -121,7 +122,7 @@ def draw_seeds(directory: Path) -> Path:
     columns = [_q_column(table.columns, w) for w in (1, 2)]
     if all(columns):
         q = np.array([[r[c] for c in columns] for r in rows])
-        source = "summary metric " + str(columns[0]).replace("wheel_1", "wheel_k")
+        source = "EN 14363 Q: force low-pass filtered at 20 Hz, its 99.85 % quantile"
     else:
         q = np.array(_q_from_series(directory, rows))
         source = "99.85 % quantile of the unfiltered force over the window"
