@@ -139,19 +139,22 @@ class IQNILS:
         return np.array(v_cols).T, np.array(w_cols).T
 
     def _filter(self, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Keep the newest columns that are numerically independent (Gram-Schmidt filter)."""
+        """Keep the newest columns that are numerically independent (Gram-Schmidt filter).
+
+        Norms as sqrt(c . c): what np.linalg.norm computes for a real vector, bit for bit,
+        without its dispatch (a few microseconds per call on these 4-element columns)."""
         basis: list[np.ndarray] = []
         keep: list[int] = []
         for j in range(v.shape[1]):
             column = v[:, j]
-            norm = np.linalg.norm(column)
+            norm = math.sqrt(column.dot(column))
             if norm == 0.0 or len(basis) >= v.shape[0]:
                 continue
             rest = column.copy()
             for _ in range(2):  # twice is enough for orthogonality in floating point
                 for q in basis:
                     rest -= (q @ rest) * q
-            rest_norm = np.linalg.norm(rest)
+            rest_norm = math.sqrt(rest.dot(rest))
             if rest_norm > self.filter_tolerance * norm:
                 basis.append(rest / rest_norm)
                 keep.append(j)

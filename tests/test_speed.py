@@ -247,3 +247,70 @@ def test_without_numba_the_kernels_fall_back_to_numpy(ci_track, monkeypatch):
     monkeypatch.delitem(sys.modules, "numba")
     monkeypatch.setattr(jit, "_LOADED", {})
     assert kernels.compiled_modal_step() is None
+
+
+def test_scalar_contact_location_equals_the_vectorised_one_bit_for_bit(ci_track):
+    """ModalRail.locate for a few points (the per-point scalar path, issue 15) against
+    locate_on_rail, the vectorised element search and shape functions: the same element, dofs
+    and shape functions bit for bit, on nodes, at both ends and at random points; positions off
+    the track are refused as before. The rows and residual flexibilities from one gather equal
+    the single ones."""
+    from railcosim_fmus.track_ground.rail import ModalRail, locate_on_rail
+
+    _, _, _, model = ci_track("rigid")
+    rail = ModalRail(model)
+    nodes = model.rail_x
+    rng = np.random.default_rng(15)
+    sets = [nodes[[0, -1]], nodes[[5, 6, 7]], np.array([nodes[-1]]), nodes[[0, 40]] + 1e-15]
+    sets += [rng.uniform(nodes[0], nodes[-1], size) for size in (1, 2, 2, 3, 4, 8) * 40]
+    for x in sets:
+        fast = rail.locate(x, derivatives=False)
+        reference = locate_on_rail(nodes, model.rail_phi, x, derivatives=False)
+        for name in ("element", "dofs", "n", "dn", "d2n"):
+            got, want = getattr(fast, name), getattr(reference, name)
+            assert got.dtype == want.dtype and np.array_equal(got, want), (name, x)
+        rows, rows_dx = rail.contact_rows(fast)
+        assert np.array_equal(rows, rail.rows(reference))
+        assert np.array_equal(rows_dx, rail.rows(reference, 1))
+        flex, flex_da, flex_db = rail.contact_residuals(fast)
+        assert np.array_equal(flex, rail.residual(reference, reference))
+        assert np.array_equal(flex_da, rail.residual(reference, reference, 1, 0))
+        assert np.array_equal(flex_db, rail.residual(reference, reference, 0, 1))
+    for bad in (np.array([np.nan, 3.0]), np.array([-1e-9]), np.array([3.0, nodes[-1] + 1e-9])):
+        with pytest.raises(ValueError, match="outside the modelled track"):
+            rail.locate(bad, derivatives=False)
+
+
+def test_iqn_ils_filter_norms_equal_numpys():
+    """The Gram-Schmidt filter of IQN-ILS takes its norms as sqrt(c . c) (issue 15): the same
+    columns kept and the same numbers as with np.linalg.norm, on random and dependent
+    columns."""
+    from railcosim_orchestrator.acceleration import IQNILS
+
+    def reference_filter(v, w, tolerance):
+        basis, keep = [], []
+        for j in range(v.shape[1]):
+            column = v[:, j]
+            norm = np.linalg.norm(column)
+            if norm == 0.0 or len(basis) >= v.shape[0]:
+                continue
+            rest = column.copy()
+            for _ in range(2):
+                for q in basis:
+                    rest -= (q @ rest) * q
+            rest_norm = np.linalg.norm(rest)
+            if rest_norm > tolerance * norm:
+                basis.append(rest / rest_norm)
+                keep.append(j)
+        return v[:, keep], w[:, keep]
+
+    accelerator = IQNILS()
+    rng = np.random.default_rng(7)
+    for _ in range(200):
+        v = rng.normal(size=(4, 6)) * 10.0 ** rng.integers(-8, 4)
+        v[:, 3] = v[:, 0] + 1e-12 * v[:, 1]  # nearly dependent
+        v[:, 5] = 0.0
+        w = rng.normal(size=(4, 6))
+        for got, want in zip(accelerator._filter(v, w),
+                             reference_filter(v, w, accelerator.filter_tolerance), strict=True):
+            assert got.shape == want.shape and np.array_equal(got, want)

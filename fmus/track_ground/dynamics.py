@@ -301,8 +301,7 @@ class MovingLoadTrack:
         loc = self.locate(x)
         rail = self.rail
         block = self._probe_residual[:, loc.dofs]  # (k, contacts, 4)
-        arrays = (rail.rows(loc), rail.rows(loc, 1), rail.residual(loc, loc),
-                  rail.residual(loc, loc, 1, 0), rail.residual(loc, loc, 0, 1),
+        arrays = (*rail.contact_rows(loc), *rail.contact_residuals(loc),
                   np.einsum("kpd,pd->kp", block, loc.n), np.einsum("kpd,pd->kp", block, loc.dn))
         for array in (*arrays, loc.element, loc.dofs, loc.n, loc.dn, loc.d2n):
             array.flags.writeable = False

@@ -72,6 +72,45 @@ def locate_on_rail(rail_x: np.ndarray, rail_phi: np.ndarray, x: np.ndarray,
     return RailLocation(element, dofs, np.atleast_2d(n), np.atleast_2d(dn), np.atleast_2d(d2n))
 
 
+_FEW = 8
+"""Up to this many points ``ModalRail.locate`` (without second derivatives) takes the scalar
+path :func:`_locate_few`."""
+
+
+def _locate_few(rail_x: np.ndarray, rail_phi: np.ndarray, x: np.ndarray) -> RailLocation:
+    """``locate_on_rail(rail_x, rail_phi, x, derivatives=False)`` for a few points, bit for bit.
+
+    The same element search (``locate_on_line``) and the same expressions of
+    ``timoshenko_shape_functions``, evaluated per point on Python floats, which round every
+    operation like numpy's float64 (IEEE double, same order of operations): for the two
+    contacts of a track step this is several times faster than some sixty numpy operations on
+    arrays of two elements (issue 15; tested equal)."""
+    first, last = float(rail_x[0]), float(rail_x[-1])
+    points = x.tolist()
+    if not all(first <= xe <= last for xe in points):  # NaN fails too
+        return locate_on_rail(rail_x, rail_phi, x, derivatives=False)  # raises, naming x
+    element = np.clip(np.searchsorted(rail_x, x, side="right") - 1, 0, rail_x.size - 2)
+    n_rows, dn_rows = [], []
+    for e, xe in zip(element.tolist(), points, strict=True):
+        left, right = float(rail_x[e]), float(rail_x[e + 1])
+        xi = (xe - left) / (right - left)
+        L = right - left
+        phi = float(rail_phi[e])
+        s = 1.0 / (1.0 + phi)
+        x2, x3 = xi * xi, xi * xi * xi
+        n_rows.append((s * (2 * x3 - 3 * x2 - phi * xi + 1 + phi),
+                       s * L * (x3 - (2 + phi / 2) * x2 + (1 + phi / 2) * xi),
+                       s * (-2 * x3 + 3 * x2 + phi * xi),
+                       s * L * (x3 - (1 - phi / 2) * x2 - (phi / 2) * xi)))
+        dn_rows.append((s * (6 * x2 - 6 * xi - phi) / L,
+                        s * (3 * x2 - (4 + phi) * xi + (1 + phi / 2)),
+                        s * (-6 * x2 + 6 * xi + phi) / L,
+                        s * (3 * x2 - (2 - phi) * xi - phi / 2)))
+    n = np.array(n_rows)
+    dofs = 2 * element[:, None] + np.arange(4)[None, :]
+    return RailLocation(element, dofs, n, np.array(dn_rows), np.zeros_like(n))
+
+
 class ModalRail:
     """Rail deflection of a ``ModalModel`` at many points at once (Eq. 16).
 
@@ -89,12 +128,29 @@ class ModalRail:
         self._shapes_real = np.ascontiguousarray(model.rail_shapes, dtype=complex).view(float)
 
     def locate(self, x: np.ndarray, derivatives: bool = True) -> RailLocation:
+        x = np.asarray(x, dtype=float).ravel()
+        if not derivatives and x.size <= _FEW:
+            return _locate_few(self.model.rail_x, self.model.rail_phi, x)
         return locate_on_rail(self.model.rail_x, self.model.rail_phi, x, derivatives)
 
     def rows(self, loc: RailLocation, derivative: int = 0) -> np.ndarray:
         """(P, m) complex rows of w (derivative 0), dw/dx (1) or d2w/dx2 (2)."""
         real = np.einsum("pd,pdm->pm", loc.shape(derivative), self._shapes_real[loc.dofs])
         return real.view(complex)
+
+    def contact_rows(self, loc: RailLocation) -> tuple[np.ndarray, np.ndarray]:
+        """``(rows(loc), rows(loc, 1))`` from one gather of the shapes (the same numbers)."""
+        shapes = self._shapes_real[loc.dofs]
+        return (np.einsum("pd,pdm->pm", loc.n, shapes).view(complex),
+                np.einsum("pd,pdm->pm", loc.dn, shapes).view(complex))
+
+    def contact_residuals(self, loc: RailLocation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(residual(loc, loc), residual(loc, loc, 1, 0), residual(loc, loc, 0, 1))`` from one
+        gather of the residual flexibility (the same numbers)."""
+        block = self.model.rail_residual[loc.dofs[:, :, None, None], loc.dofs[None, None, :, :]]
+        return (np.einsum("pd,pdqe,qe->pq", loc.n, block, loc.n),
+                np.einsum("pd,pdqe,qe->pq", loc.dn, block, loc.n),
+                np.einsum("pd,pdqe,qe->pq", loc.n, block, loc.dn))
 
     def residual(self, a: RailLocation, b: RailLocation, derivative_a: int = 0,
                  derivative_b: int = 0) -> np.ndarray:
