@@ -13,6 +13,17 @@ the vehicle core (do_step) and of its snapshot and restore; old = RAILCOSIM_REUS
 RAILCOSIM_NUMBA=0 (numpy, recompute everything, copying snapshots), new = the defaults.
 
     python benchmarks/bench_speed_parts.py [--bays 100] [--steps 200] [--repeats 5]
+
+``--loop ci30|paper`` instead times the whole co-simulation loop through fmpy (the project's
+master, both FMUs built into a temporary folder with ``railcosim.build``, the case of
+``bench_speed.py``, ``--stop`` seconds simulated): perf_counter accumulators around every part
+(master, FMI calls by kind and FMU, the FMU cores and the track physics inside them; nested,
+so a part includes the parts below it), counted from the end of the initialisation; printed per
+pass and per step, with the FMI calls per step by kind, the loop's wall and CPU time
+(time.process_time) and the passes per step. The cores run from this source tree (imported
+before the FMUs are loaded, so the FMUs use the same modules: the code they pack).
+
+    python benchmarks/bench_speed_parts.py --loop paper [--stop 0.1]
 """
 
 from __future__ import annotations
@@ -123,13 +134,122 @@ def _vehicle_block(core, steps: int, passes: float) -> tuple[float, float]:
     return step_time, state_time
 
 
+def _timed(owner, name: str, label, totals: dict, counts: dict) -> None:
+    """Wrap ``owner.name`` with a perf_counter accumulator under ``label`` (a string, or a
+    function of the call's arguments giving one)."""
+    function = getattr(owner, name)
+
+    def timed(*args, **kwargs):
+        started = time.perf_counter()
+        try:
+            return function(*args, **kwargs)
+        finally:
+            key = label(*args) if callable(label) else label
+            totals[key] = totals.get(key, 0.0) + time.perf_counter() - started
+            counts[key] = counts.get(key, 0) + 1
+
+    setattr(owner, name, timed)
+
+
+FMI_CALLS = ("set_real", "get_real", "do_step", "get_state", "set_state", "free_state")
+
+
+def loop_parts(name: str, stop: float) -> None:
+    """Time the parts of the co-simulation loop of case ``name`` through fmpy (see --loop)."""
+    import dataclasses
+    import tempfile
+    from pathlib import Path
+
+    import bench_speed  # the cases and their files
+    import railcosim_fmus.track_ground.dynamics as track_model
+    import railcosim_fmus.track_ground.fmu_core as track_core
+    import railcosim_fmus.vehicle.fmu_core as vehicle_core
+    import railcosim_fmus.vehicle.model as vehicle_model
+    from railcosim_orchestrator import acceleration, api, fmu, master, recording
+    from railcosim_orchestrator.case import load_case
+
+    totals: dict[str, float] = {}
+    counts: dict[str, int] = {}
+    for call in FMI_CALLS:
+        _timed(fmu.FmuSlave, call, lambda slave, *_, call=call: f"FMI {call} ({slave.name})",
+               totals, counts)
+    parts = [
+        (master.Master, "advance", "master: whole step (all below)"),
+        (master.Master, "_evaluate", "master: passes (FMU calls of the passes)"),
+        (master.Master, "_predict", "master: prediction"),
+        (master.Master, "_estimate", "master: error estimate"),
+        (master.Master, "_accept", "master: accept"),
+        (master.Master, "read_records", "master: read recorded outputs"),
+        (recording.Recorder, "record", "recording: store values"),
+        (recording.Recorder, "record_step", "recording: step statistics"),
+        (acceleration.IQNILS, "update", "master: IQN-ILS update"),
+        (track_core.TrackFmuCore, "do_step", "track core: do_step"),
+        (track_core.TrackFmuCore, "_compose", "track core: outputs (irregularity)"),
+        (track_core.TrackFmuCore, "snapshot", "track core: snapshot"),
+        (track_core.TrackFmuCore, "restore", "track core: restore"),
+        (track_model.MovingLoadTrack, "step", "track physics: step"),
+        (track_model.MovingLoadTrack, "_geometry", "track physics: new contact geometry"),
+        (vehicle_core.VehicleFmuCore, "do_step", "vehicle core: do_step"),
+        (vehicle_core.VehicleFmuCore, "snapshot", "vehicle core: snapshot"),
+        (vehicle_core.VehicleFmuCore, "restore", "vehicle core: restore"),
+    ]
+    for owner, attribute, label in parts:
+        _timed(owner, attribute, label, totals, counts)
+    _timed(vehicle_model, "step", "vehicle physics: step", totals, counts)
+    vehicle_core.step = vehicle_model.step  # the core imported the name
+    initialize = master.Master.initialize
+
+    def initialize_then_count(self, *args, **kwargs):
+        initialize(self, *args, **kwargs)
+        totals.clear()
+        counts.clear()  # the loop only, from the end of the initialisation
+
+    master.Master.initialize = initialize_then_count
+    run_master = api.run_master
+    loop: dict[str, float] = {}
+
+    def timed_loop(*args, **kwargs):
+        wall, cpu = time.perf_counter(), time.process_time()
+        try:
+            return run_master(*args, **kwargs)
+        finally:
+            loop["wall"] = time.perf_counter() - wall
+            loop["cpu"] = time.process_time() - cpu
+
+    api.run_master = timed_loop
+    work = Path(tempfile.mkdtemp(prefix="bench_speed_parts_"))
+    case = dataclasses.replace(load_case(bench_speed._case_file(work, name)), stop_time=stop)
+    result = api.run_case(case, output_dir=None, progress=False)
+    steps = len(result.steps["step"])
+    passes = result.mean_iterations * steps
+    print(f"\n{name}, {stop:g} s simulated through fmpy: {steps} steps, "
+          f"{passes / steps:.3f} passes per step; loop wall {loop['wall']:.2f} s "
+          f"({loop['wall'] / steps * 1e3:.2f} ms per step), CPU {loop['cpu']:.2f} s; load "
+          f"{os.getloadavg()[0]:.2f} (1 min)\n")
+    print("| part | calls per step | us per pass | ms per step |")
+    print("|---|---|---|---|")
+    for key in sorted(totals, key=lambda k: -totals[k]):
+        print(f"| {key} | {counts[key] / steps:.2f} | {totals[key] / passes * 1e6:.1f} | "
+              f"{totals[key] / steps * 1e3:.3f} |")
+    kinds = {call: sum(n for key, n in counts.items() if key.startswith(f"FMI {call} "))
+             for call in FMI_CALLS}
+    print("\nFMI calls per step (both FMUs): " + ", ".join(
+        f"{call} {n / steps:.2f}" for call, n in kinds.items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--bays", type=int, default=100)
     ap.add_argument("--steps", type=int, default=200, help="steps per block")
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--passes", type=float, default=3.24)
+    ap.add_argument("--loop", choices=("ci30", "paper"), default=None,
+                    help="time the parts of the co-simulation loop of this case through fmpy")
+    ap.add_argument("--stop", type=float, default=0.1, help="simulated seconds of --loop")
     args = ap.parse_args()
+    if args.loop:
+        loop_parts(args.loop, args.stop)
+        return
     print(f"load: {os.getloadavg()[0]:.2f} (1 min) on {os.cpu_count()} cores; {args.bays} bays, "
           f"{args.passes} passes per step, blocks of {args.steps} steps, best of "
           f"{args.repeats}")

@@ -314,3 +314,23 @@ def test_iqn_ils_filter_norms_equal_numpys():
         for got, want in zip(accelerator._filter(v, w),
                              reference_filter(v, w, accelerator.filter_tolerance), strict=True):
             assert got.shape == want.shape and np.array_equal(got, want)
+
+
+def test_contact_load_equals_einsum_bit_for_bit():
+    """kernels.contact_load (the modal load written out, issue 15) against the einsum it
+    replaces: equal bits, signed zeros included, for 1 to 4 contacts, zero forces and zero
+    mode shapes (modes that do not move the rail)."""
+    from railcosim_fmus.track_ground.kernels import contact_load
+
+    rng = np.random.default_rng(21)
+    for trial in range(400):
+        contacts, modes = int(rng.integers(1, 5)), int(rng.integers(1, 300))
+        force = rng.normal(size=contacts) * 1e5
+        rows = rng.normal(size=(contacts, modes)) + 1j * rng.normal(size=(contacts, modes))
+        if trial % 4 == 0:
+            force[rng.integers(contacts)] = -0.0 if trial % 8 else 0.0
+        if trial % 3 == 0:
+            rows[:, : modes // 2] = -0.0
+        got = contact_load(force, rows).view(float)
+        want = np.einsum("i,im->m", force, rows).view(float)
+        assert np.array_equal(got, want) and np.array_equal(np.signbit(got), np.signbit(want))

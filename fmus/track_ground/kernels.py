@@ -2,10 +2,11 @@
 
 :func:`modal_step_numpy` is the reference: the very operations ``MovingLoadTrack.step`` and
 its outputs did before the kernel existed, so without numba the numbers are unchanged bit for
-bit. The compiled kernel (``kernels_numba.modal_step``) does the same per mode in one loop
-(one pass over memory instead of about twenty array operations); its sums run in another
-order, so it agrees with numpy to round-off (tested to 1e-12 relative). ``RAILCOSIM_NUMBA=0``
-forces numpy (:mod:`railcosim_fmus.common.jit`).
+bit (the modal load's sum over the contacts is written out in einsum's order,
+:func:`contact_load`). The compiled kernel (``kernels_numba.modal_step``) does the same per
+mode in one loop (one pass over memory instead of about twenty array operations); its sums run
+in another order, so it agrees with numpy to round-off (tested to 1e-12 relative).
+``RAILCOSIM_NUMBA=0`` forces numpy (:mod:`railcosim_fmus.common.jit`).
 """
 
 from __future__ import annotations
@@ -17,7 +18,18 @@ import numpy as np
 
 from ..common.jit import load_kernels
 
-__all__ = ["modal_step_numpy", "compiled_modal_step"]
+__all__ = ["contact_load", "modal_step_numpy", "compiled_modal_step"]
+
+
+def contact_load(force: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    """g = sum_i force_i rows_i, (m,) complex: ``np.einsum("i,im->m", force, rows)`` bit for bit
+    (signed zeros included: the sum starts from zero and adds the contacts in order, as
+    einsum's loop does) at a third of its cost for two contacts (issue 15; tested)."""
+    g = force[0] * rows[0]
+    g += 0.0  # einsum's sum starts from +0: -0 becomes +0
+    for i in range(1, len(force)):
+        g += force[i] * rows[i]
+    return g
 
 
 def modal_step_numpy(E: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.ndarray,
@@ -36,7 +48,7 @@ def modal_step_numpy(E: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.ndarr
     Returns (q, g, dg/dt, dq/dt at the end; Re rows @ (w q), Re rows @ (w dq/dt),
     Re rows_dx @ (w q)).
     """
-    g = np.einsum("i,im->m", force, rows)
+    g = contact_load(force, rows)
     slope = (g - g0) / h
     if hp > 0:
         curvature = (slope - (g0 - g_prev) / hp) / (h + hp)
