@@ -147,7 +147,8 @@ class IQNILS:
         keep: list[int] = []
         for j in range(v.shape[1]):
             column = v[:, j]
-            norm = math.sqrt(column.dot(column))
+            flat = column.ravel(order="K")  # as np.linalg.norm: the same dot product
+            norm = math.sqrt(flat.dot(flat))
             if norm == 0.0 or len(basis) >= v.shape[0]:
                 continue
             rest = column.copy()
