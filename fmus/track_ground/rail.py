@@ -139,10 +139,18 @@ class ModalRail:
         return real.view(complex)
 
     def contact_rows(self, loc: RailLocation) -> tuple[np.ndarray, np.ndarray]:
-        """``(rows(loc), rows(loc, 1))`` from one gather of the shapes (the same numbers)."""
-        shapes = self._shapes_real[loc.dofs]
-        return (np.einsum("pd,pdm->pm", loc.n, shapes).view(complex),
-                np.einsum("pd,pdm->pm", loc.dn, shapes).view(complex))
+        """``(rows(loc), rows(loc, 1))``, the same numbers: per point, the same sum over its
+        four dofs, on the shapes' rows in place (an element's dofs w1, t1, w2, t2 are four
+        consecutive rows) instead of a gathered copy of them (a third of a megabyte for two
+        contacts on the paper's track)."""
+        shapes = self._shapes_real
+        rows = np.empty((len(loc.element), shapes.shape[1]))
+        rows_dx = np.empty_like(rows)
+        for p, first in enumerate(loc.dofs[:, 0].tolist()):
+            block = shapes[first:first + 4]
+            np.einsum("d,dm->m", loc.n[p], block, out=rows[p])
+            np.einsum("d,dm->m", loc.dn[p], block, out=rows_dx[p])
+        return rows.view(complex), rows_dx.view(complex)
 
     def contact_residuals(self, loc: RailLocation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(residual(loc, loc), residual(loc, loc, 1, 0), residual(loc, loc, 0, 1))`` from one
