@@ -129,7 +129,7 @@ class ModalRail:
 
     def locate(self, x: np.ndarray, derivatives: bool = True) -> RailLocation:
         x = np.asarray(x, dtype=float).ravel()
-        if not derivatives and x.size <= _FEW:
+        if not derivatives and 0 < x.size <= _FEW:
             return _locate_few(self.model.rail_x, self.model.rail_phi, x)
         return locate_on_rail(self.model.rail_x, self.model.rail_phi, x, derivatives)
 
