@@ -217,9 +217,10 @@ def loop_parts(name: str, stop: float) -> None:
             loop["cpu"] = time.process_time() - cpu
 
     api.run_master = timed_loop
-    work = Path(tempfile.mkdtemp(prefix="bench_speed_parts_"))
-    case = dataclasses.replace(load_case(bench_speed._case_file(work, name)), stop_time=stop)
-    result = api.run_case(case, output_dir=None, progress=False)
+    with tempfile.TemporaryDirectory(prefix="bench_speed_parts_") as work:
+        case = dataclasses.replace(load_case(bench_speed._case_file(Path(work), name)),
+                                   stop_time=stop)
+        result = api.run_case(case, output_dir=None, progress=False)
     steps = len(result.steps["step"])
     passes = result.mean_iterations * steps
     print(f"\n{name}, {stop:g} s simulated through fmpy: {steps} steps, "
