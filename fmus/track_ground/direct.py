@@ -1,0 +1,575 @@
+"""Direct time integration of the unreduced track-ground model under moving wheel loads.
+
+The alternative to the modal reduction (``modal``, ``dynamics``) for long tracks (issue 14):
+no eigen-solve at all. The finite-element model of ``assembly`` (or any smaller
+``TrackSystem`` with the same interface, e.g. a soil-reduced one) is stepped as it is,
+
+    M u'' + C u' + K u = f(t),   f = sum_i N(x_i)^T F_i - r^T S     (paper Eqs. 8 and 16)
+
+(S: forces of the hanging sleepers' unilateral supports, ``supports``, r their closure rows),
+by the generalised-alpha method (Chung & Hulbert 1993, J. Appl. Mech. 60:371-375) with the
+spectral radius at infinite frequency rho (``DirectSettings.dissipation``):
+
+    alpha_m = (2 rho - 1) / (rho + 1),  alpha_f = rho / (rho + 1),
+    gamma = 1/2 - alpha_m + alpha_f,    beta = (1 - alpha_m + alpha_f)^2 / 4,
+    u+ = u + h u' + h^2 ((1/2 - beta) u'' + beta u''+),
+    u'+ = u' + h ((1 - gamma) u'' + gamma u''+),
+    M u''_(1-alpha_m) + C u'_(1-alpha_f) + K u_(1-alpha_f) = f_(1-alpha_f),
+
+where y_(1-alpha) = (1 - alpha) y+ + alpha y interpolates between the step's start and end
+(+). rho = 1 gives alpha_m = alpha_f = 1/2, gamma = 1/2, beta = 1/4: the trapezoidal rule
+(Newmark's average acceleration), second order and without numerical damping; rho < 1 damps
+frequencies above about 1 / (2 h) with second order kept. Eliminating u''+ and u'+ leaves one
+linear system per step with the effective stiffness
+
+    K_eff = K + gamma / (beta h) C + (1 - alpha_m) / ((1 - alpha_f) beta h^2) M
+
+(K + 2/h C + 4/h^2 M for rho = 1), factorised once per step size (sparse LU):
+
+    K_eff u+ = f+ + b(state),   b = alpha_f / (1 - alpha_f) (f - K u - C u')
+               + M (c_M u_p - alpha_m / (1 - alpha_f) u'') + C (c_C u_p - u'_p),
+
+u_p = u + h u' + h^2 (1/2 - beta) u'' and u'_p = u' + h (1 - gamma) u'' the predictors,
+c_M, c_C the coefficients of M and C in K_eff. The end load f+ = sum_i N(x_i+)^T F_i+ is
+nonzero on the few rail dofs of the elements under the contacts, hence
+
+    u+ = u* + sum_j K_eff^-1 e_j (N^T F+)_j,    u* = K_eff^-1 b(state),
+
+one solve for the state's free response u* per step, and the unit responses K_eff^-1 e_j of
+the rail dofs j, which change only when a contact enters a new rail element and are kept
+(least recently used, per step size). Everything a master's repeated passes of one step
+share is cached: the free response on (the state object, h), the contacts' columns on
+(x+, h); a repeated pass costs one (n, 4 P) product and the end state (O(n P)).
+
+The rail outputs are exactly affine in the end forces: rail_z = N(x+) u+ and rail_vz =
+N(x+) u'+ + v N'(x+) u+ (v the contact's speed over the step), with u'+ = u'_p + gamma /
+(beta h) (u+ - u_p); :meth:`DirectTrack.compliance` gives their exact derivatives. The load
+between the step ends is, in effect, linear (the trapezoidal rule sees only the end loads; the
+generalised-alpha method the alpha_f-weighted one).
+
+Hanging sleepers: their supports' linear complementarity condition (``supports.solve_lcp``)
+is solved at the end of each step on the closures' step compliance r K_eff^-1 r^T (statics:
+r K^-1 r^T), with the closure of the trial step (supports open) on the right.
+
+Pure numpy/scipy; no FMI.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import OrderedDict
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as sla
+
+from ..common.schema import param
+from .assembly import TrackSystem
+from .dynamics import TrackOutputs, reuse_default
+from .parameters import ParameterError
+from .rail import locate_on_rail, rail_shear_ratios
+from .supports import solve_lcp, support_gap_operator
+
+__all__ = ["DirectSettings", "DirectState", "DirectTrack", "generalised_alpha"]
+
+_OPERATOR_CACHE_SIZE = 4
+"""Step sizes whose factorisation is kept (a master may halve a step and come back)."""
+_MIN_COLUMNS = 64
+"""Unit-load responses K_eff^-1 e_j kept per step size, at least (more when one step's
+contacts need more: 2 per contact are new whenever it enters a rail element)."""
+_CONTACT_CACHE_SIZE = 8
+"""Contact position sets whose columns are kept (a step needs one; more cover rollbacks)."""
+_FREE_CACHE_SIZE = 4
+"""States whose free response is kept."""
+
+
+@dataclass(frozen=True)
+class DirectSettings:
+    """Settings of the direct time integration (``DirectTrack``).
+
+    Attributes:
+        dissipation: rho_infinity, the spectral radius of the generalised-alpha method at
+            infinite frequency (Chung & Hulbert 1993), in [0, 1]. 1 is the trapezoidal rule
+            (Newmark's average acceleration), no numerical damping; smaller values damp the
+            modes above about 1 / (2 h) that the moving load's kinks excite but the step does
+            not resolve, keeping second order.
+    """
+
+    dissipation: float = param(
+        1.0, unit="1",
+        doc="Spectral radius at infinite frequency of the generalised-alpha integrator "
+            "(1: trapezoidal rule, no numerical damping; 0: the most)",
+        source="Chung & Hulbert 1993, J. Appl. Mech. 60:371-375")
+
+    def __post_init__(self) -> None:
+        value = self.dissipation
+        if (isinstance(value, bool) or not isinstance(value, (int, float))
+                or not math.isfinite(value) or not 0.0 <= value <= 1.0):
+            raise ParameterError(f"direct.dissipation = {value!r}: must be a number in [0, 1] "
+                                 "(1: trapezoidal rule, no numerical damping)")
+
+
+def generalised_alpha(rho: float) -> tuple[float, float, float, float]:
+    """(alpha_m, alpha_f, gamma, beta) of the generalised-alpha method for the spectral
+    radius ``rho`` at infinite frequency (Chung & Hulbert 1993, Eqs. 25 and 17)."""
+    alpha_m = (2.0 * rho - 1.0) / (rho + 1.0)
+    alpha_f = rho / (rho + 1.0)
+    gamma = 0.5 - alpha_m + alpha_f
+    beta = 0.25 * (1.0 - alpha_m + alpha_f) ** 2
+    return alpha_m, alpha_f, gamma, beta
+
+
+def _freeze(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array
+
+
+@dataclass
+class DirectState:
+    """Explicit state of the unreduced track at one instant.
+
+    Attributes:
+        u, v, a: (n,) displacements, velocities and accelerations of the system's dofs (m,
+            m/s, m/s^2; rotations rad, rad/s, rad/s^2).
+        x: (P,) contact positions, m.
+        force: (P,) contact forces, N (compression positive, downward on the rail).
+        speed: (P,) contact speeds over the last step, m/s.
+        previous_step: length of the last step, s (0 after a start from statics).
+        support_force: (n_hanging,) forces of the hanging sleepers' supports, N (empty
+            without hanging sleepers).
+    """
+
+    u: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    x: np.ndarray
+    force: np.ndarray
+    speed: np.ndarray
+    previous_step: float = 0.0
+    support_force: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def copy(self) -> DirectState:
+        """A deep copy (new, writeable arrays)."""
+        arrays = {f.name: np.array(getattr(self, f.name), copy=True) for f in fields(self)
+                  if f.name != "previous_step"}
+        return DirectState(**arrays, previous_step=float(self.previous_step))
+
+    def freeze(self) -> DirectState:
+        """Make every array read-only (in place) and return self (shared by snapshots)."""
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+        return self
+
+    @property
+    def frozen(self) -> bool:
+        """True if no array of the state can be written."""
+        return not any(getattr(self, f.name).flags.writeable for f in fields(self)
+                       if isinstance(getattr(self, f.name), np.ndarray))
+
+
+@dataclass(frozen=True)
+class _RailRows:
+    """Rail points located on the free dofs: w(x_p) = n[p] @ u[dofs[p]], dw/dx with dn.
+    ``columns``: the distinct free dofs touched, ``spread`` (k, P) their load per unit
+    contact force (N^T)."""
+
+    x: np.ndarray
+    dofs: np.ndarray
+    n: np.ndarray
+    dn: np.ndarray
+    columns: np.ndarray
+    spread: np.ndarray
+
+    def value(self, u: np.ndarray) -> np.ndarray:
+        return np.einsum("pd,pd->p", self.n, u[self.dofs])
+
+    def slope(self, u: np.ndarray) -> np.ndarray:
+        return np.einsum("pd,pd->p", self.dn, u[self.dofs])
+
+    def matrix(self, n_dofs: int, derivative: int = 0) -> sp.csr_matrix:
+        values = self.dn if derivative else self.n
+        P = self.dofs.shape[0]
+        return sp.csr_matrix((values.ravel(), (np.repeat(np.arange(P), 4), self.dofs.ravel())),
+                             shape=(P, n_dofs))
+
+
+class _StepOperator:
+    """K_eff of one step size: its factorisation, the kept unit-load columns and, with hanging
+    sleepers, the closures' responses K_eff^-1 r^T and compliance r K_eff^-1 r^T."""
+
+    def __init__(self, track: DirectTrack, h: float) -> None:
+        am, af, gamma, beta = track.scheme
+        self.h = h
+        self.c_mass = (1.0 - am) / ((1.0 - af) * beta * h * h)
+        self.c_damping = gamma / (beta * h)
+        self.velocity_gain = gamma / (beta * h)  # d u'+ / d u+
+        self.acceleration_gain = 1.0 / (beta * h * h)  # d u''+ / d u+
+        effective = (track.K + self.c_damping * track.C + self.c_mass * track.M).tocsc()
+        self.lu = sla.splu(effective, permc_spec="MMD_ATA")
+        self.columns: OrderedDict[int, np.ndarray] = OrderedDict()
+        self.capacity = _MIN_COLUMNS
+        self.solves = 0
+        self.support_columns = np.zeros((track.n_dofs, 0))
+        self.support_compliance = np.zeros((0, 0))
+        if track.gap_rows is not None:
+            self.support_columns = self.lu.solve(track.gap_rows.T.toarray())
+            own = track.gap_rows @ self.support_columns
+            self.support_compliance = 0.5 * (own + own.T) + np.diag(track.inv_k)
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        self.solves += 1
+        return self.lu.solve(rhs)
+
+    def unit_responses(self, dofs: np.ndarray, n_dofs: int) -> np.ndarray:
+        """(n, k) columns K_eff^-1 e_j for the free dofs j = ``dofs`` (solved for those not
+        kept, in one call)."""
+        missing = [int(j) for j in dofs if int(j) not in self.columns]
+        if missing:
+            unit = np.zeros((n_dofs, len(missing)))
+            unit[missing, np.arange(len(missing))] = 1.0
+            solved = self.solve(unit)
+            for i, j in enumerate(missing):
+                self.columns[j] = _freeze(np.ascontiguousarray(solved[:, i]))
+        self.capacity = max(self.capacity, 2 * len(dofs))
+        for j in dofs:
+            self.columns.move_to_end(int(j))
+        while len(self.columns) > self.capacity:
+            self.columns.popitem(last=False)
+        return np.column_stack([self.columns[int(j)] for j in dofs]) if len(dofs) else \
+            np.zeros((n_dofs, 0))
+
+
+@dataclass(frozen=True)
+class _Contacts:
+    """What one step's end positions give with one step size: the rail rows and the solved
+    columns (n, k) of their dofs, with the closures' response to them (n_hanging, k)."""
+
+    rows: _RailRows
+    solved: np.ndarray
+    closure: np.ndarray
+
+
+@dataclass(frozen=True)
+class _Free:
+    """The free response of a state over one step: u* (loads at the end zero) and the
+    predictors u_p, u'_p; ``state`` is held so that its id is not reused while cached."""
+
+    state: DirectState
+    u: np.ndarray
+    u_pred: np.ndarray
+    v_pred: np.ndarray
+
+
+class DirectTrack:
+    """Moving-load time stepping of an unreduced ``TrackSystem`` (constant data and caches
+    only; no state).
+
+    Args:
+        system: the assembled track (``assembly.assemble``) or a smaller system with the same
+            interface; only its M, C, K, params, mesh.rail_x and observation operators are used.
+        probes: name -> probe points: 'sleeper', 'ballast_bottom' -> sleeper indices (0-based),
+            'soil_surface' -> soil-surface node indices, 'rail' -> positions x (m).
+        settings: ``DirectSettings`` (default: its defaults).
+        reuse: keep the free response, the contacts' columns and the unit-load columns
+            across calls and compute the probe outputs when first read (default:
+            ``dynamics.reuse_default``); False recomputes everything but the factorisations
+            in every call (same numbers to round-off).
+    """
+
+    def __init__(self, system: TrackSystem, probes: dict[str, np.ndarray] | None = None,
+                 settings: DirectSettings | None = None, reuse: bool | None = None) -> None:
+        self.system = system
+        self.settings = settings if settings is not None else DirectSettings()
+        if not isinstance(self.settings, DirectSettings):
+            raise TypeError(f"settings must be a DirectSettings, got {type(settings).__name__}")
+        self.reuse = reuse_default() if reuse is None else bool(reuse)
+        self.scheme = generalised_alpha(float(self.settings.dissipation))
+        self.M, self.C, self.K = (sp.csr_matrix(A) for A in (system.M, system.C, system.K))
+        n = self.K.shape[0]
+        self._n = n
+        mesh = system.mesh
+        self.rail_x = np.asarray(mesh.rail_x, dtype=float)
+        self.rail_phi = rail_shear_ratios(system.params.rail, self.rail_x)
+        w_free, t_free = system.rail_dofs()
+        self._free_of_rail_dof = np.empty(2 * self.rail_x.size, dtype=int)
+        self._free_of_rail_dof[0::2], self._free_of_rail_dof[1::2] = w_free, t_free
+        soil_x, soil_op = system.soil_surface()
+        self.soil_surface_x = np.asarray(soil_x, dtype=float)
+        # hanging sleepers: closure rows, gaps and contact compliances
+        hanging = system.params.sections.hanging_sleepers
+        self.gap_rows = support_gap_operator(system)
+        self.gap = np.array([s.gap for s in hanging], dtype=float)
+        self.inv_k = np.array([0.0 if s.contact_stiffness == 0 else 1.0 / s.contact_stiffness
+                               for s in hanging], dtype=float)
+        # probe rows, all groups stacked
+        groups: dict[str, sp.csr_matrix] = {}
+        for name, idx in (probes or {}).items():
+            if name == "rail":
+                loc = self._rows(np.atleast_1d(np.asarray(idx, dtype=float)), "probe rail x")
+                groups[name] = loc.matrix(n)
+                continue
+            operators = {"sleeper": system.sleepers, "ballast_bottom": system.ballast_bottom,
+                         "soil_surface": lambda: soil_op}
+            if name not in operators:
+                raise ValueError(f"probe group {name!r} is not known (allowed: rail, "
+                                 f"{', '.join(operators)})")
+            op = operators[name]()
+            idx = np.atleast_1d(np.asarray(idx, dtype=int))
+            if idx.size and (idx.min() < 0 or idx.max() >= op.shape[0]):
+                raise ValueError(f"probe {name!r} index out of range 0..{op.shape[0] - 1}: "
+                                 f"{idx.tolist()}")
+            groups[name] = sp.csr_matrix(op[idx])
+        self._probe_slices: dict[str, slice] = {}
+        start = 0
+        for name, rows in groups.items():
+            self._probe_slices[name] = slice(start, start + rows.shape[0])
+            start += rows.shape[0]
+        self._probe_rows = sp.vstack(list(groups.values())).tocsr() if groups else \
+            sp.csr_matrix((0, n))
+        self._operators: OrderedDict[float, _StepOperator] = OrderedDict()
+        self._static_lu: sla.SuperLU | None = None
+        self._static_support: tuple[np.ndarray, np.ndarray] | None = None
+        self._contacts: OrderedDict[tuple[bytes, float], _Contacts] = OrderedDict()
+        self._free: OrderedDict[tuple[int, float], _Free] = OrderedDict()
+        self._rows_cache: OrderedDict[bytes, _RailRows] = OrderedDict()
+        self._active: dict[tuple[bytes, float], np.ndarray] = {}
+        self.factorisations = 0
+        """K_eff factorisations made (one per step size in use)."""
+
+    # ------------------------------------------------------------------ properties
+    @property
+    def n_dofs(self) -> int:
+        return self._n
+
+    @property
+    def solves(self) -> int:
+        """Calls of the K_eff solves so far (free responses and batches of unit columns)."""
+        return sum(op.solves for op in self._operators.values())
+
+    # ------------------------------------------------------------------ rail geometry
+    def _rows(self, x: np.ndarray, what: str = "contact") -> _RailRows:
+        x = np.asarray(x, dtype=float).ravel()
+        try:
+            loc = locate_on_rail(self.rail_x, self.rail_phi, x, derivatives=False)
+        except ValueError:
+            for i, xi in enumerate(x):
+                if not (math.isfinite(xi) and self.rail_x[0] <= xi <= self.rail_x[-1]):
+                    raise ValueError(f"{what}[{i + 1}].x = {float(xi)!r} m is outside the "
+                                     f"modelled track [{self.rail_x[0]:g}, "
+                                     f"{self.rail_x[-1]:g}] m") from None
+            raise
+        cols = self._free_of_rail_dof[loc.dofs]
+        fixed = cols < 0
+        n = np.where(fixed, 0.0, loc.n)
+        dn = np.where(fixed, 0.0, loc.dn)
+        cols = np.where(fixed, 0, cols)
+        columns, inverse = np.unique(cols[~fixed], return_inverse=True)
+        spread = np.zeros((columns.size, x.size))
+        p_index = np.broadcast_to(np.arange(x.size)[:, None], cols.shape)[~fixed]
+        np.add.at(spread, (inverse, p_index), n[~fixed])
+        for array in (n, dn, cols, columns, spread):
+            array.flags.writeable = False
+        return _RailRows(_freeze(x.copy()), cols, n, dn, columns, spread)
+
+    def _located(self, x: np.ndarray) -> _RailRows:
+        x = np.asarray(x, dtype=float)
+        if not self.reuse:
+            return self._rows(x)
+        key = x.tobytes()
+        found = self._rows_cache.get(key)
+        if found is None:
+            found = self._rows(x)
+            self._rows_cache[key] = found
+            if len(self._rows_cache) > _CONTACT_CACHE_SIZE:
+                self._rows_cache.popitem(last=False)
+        return found
+
+    def rail_load(self, x: np.ndarray, force: np.ndarray) -> np.ndarray:
+        """(n,) consistent load sum_i N(x_i)^T F_i on the free dofs."""
+        rows = self._located(x)
+        f = np.zeros(self._n)
+        f[rows.columns] = rows.spread @ np.asarray(force, dtype=float)
+        return f
+
+    # ------------------------------------------------------------------ operators
+    def _operator(self, h: float) -> _StepOperator:
+        op = self._operators.get(h)
+        if op is None:
+            op = _StepOperator(self, h)
+            self.factorisations += 1
+            self._operators[h] = op
+            if len(self._operators) > _OPERATOR_CACHE_SIZE:
+                self._operators.popitem(last=False)
+        else:
+            self._operators.move_to_end(h)
+        return op
+
+    def _contacts_at(self, x: np.ndarray, op: _StepOperator) -> _Contacts:
+        key = (np.asarray(x, dtype=float).tobytes(), op.h)
+        if self.reuse:
+            found = self._contacts.get(key)
+            if found is not None and self._operators.get(op.h) is op:
+                self._contacts.move_to_end(key)
+                return found
+        rows = self._located(x)
+        if self.reuse:
+            solved = op.unit_responses(rows.columns, self._n)
+        else:
+            unit = np.zeros((self._n, rows.columns.size))
+            unit[rows.columns, np.arange(rows.columns.size)] = 1.0
+            solved = op.solve(unit)
+        closure = (self.gap_rows @ solved if self.gap_rows is not None
+                   else np.zeros((0, rows.columns.size)))
+        found = _Contacts(rows, _freeze(solved), _freeze(np.asarray(closure)))
+        if self.reuse:
+            self._contacts[key] = found
+            if len(self._contacts) > _CONTACT_CACHE_SIZE:
+                self._contacts.popitem(last=False)
+        return found
+
+    def _free_response(self, state: DirectState, op: _StepOperator) -> _Free:
+        key = (id(state), op.h)
+        if self.reuse:
+            found = self._free.get(key)
+            if found is not None and found.state is state and state.frozen:
+                self._free.move_to_end(key)
+                return found
+        am, af, gamma, beta = self.scheme
+        h = op.h
+        u, v, a = state.u, state.v, state.a
+        u_pred = u + h * v + (h * h * (0.5 - beta)) * a
+        v_pred = v + (h * (1.0 - gamma)) * a
+        rhs = self.M @ (op.c_mass * u_pred - (am / (1.0 - af)) * a) + \
+            self.C @ (op.c_damping * u_pred - v_pred)
+        if af != 0.0:
+            load = self.rail_load(state.x, state.force)
+            if self.gap_rows is not None and state.support_force.size:
+                load = load - self.gap_rows.T @ state.support_force
+            rhs = rhs + (af / (1.0 - af)) * (load - self.K @ u - self.C @ v)
+        found = _Free(state, _freeze(op.solve(rhs)), _freeze(u_pred), _freeze(v_pred))
+        if self.reuse and state.frozen:
+            self._free[key] = found
+            if len(self._free) > _FREE_CACHE_SIZE:
+                self._free.popitem(last=False)
+        return found
+
+    # ------------------------------------------------------------------ outputs
+    def outputs(self, state: DirectState) -> TrackOutputs:
+        """Outputs of a state: rail deflection N(x) u under each contact and its total
+        derivative N(x) u' + v N'(x) u; probes {group: {'z', 'v', 'a'}} (and, with hanging
+        sleepers, 'support': closures, their rates and accelerations, and 'force')."""
+        rows = self._located(state.x)
+        rail_z = rows.value(state.u)
+        rail_vz = rows.value(state.v) + state.speed * rows.slope(state.u)
+        if not self._probe_slices and self.gap_rows is None:
+            return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz)
+
+        def probes() -> dict[str, dict[str, np.ndarray]]:
+            values = self._probe_rows @ np.column_stack([state.u, state.v, state.a])
+            out = {name: {"z": values[cut, 0], "v": values[cut, 1], "a": values[cut, 2]}
+                   for name, cut in self._probe_slices.items()}
+            if self.gap_rows is not None:
+                closure = self.gap_rows @ np.column_stack([state.u, state.v, state.a])
+                out["support"] = {"z": closure[:, 0], "v": closure[:, 1], "a": closure[:, 2],
+                                  "force": np.array(state.support_force, copy=True)}
+            return out
+
+        if self.reuse:
+            return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_source=probes)
+        return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probes=probes())
+
+    # ------------------------------------------------------------------ transitions
+    def static_state(self, x: np.ndarray, force: np.ndarray,
+                     speed: float | np.ndarray = 0.0) -> DirectState:
+        """Static equilibrium K u = sum_i N(x_i)^T F_i (with the hanging sleepers' supports
+        solved on r K^-1 r^T), u' = u'' = 0; ``speed`` (m/s) is recorded for rail_vz before
+        the first step. The state is read-only."""
+        x = np.array(x, dtype=float, copy=True).ravel()
+        force = np.array(force, dtype=float, copy=True).ravel()
+        if x.shape != force.shape:
+            raise ValueError(f"{x.size} contact positions but {force.size} forces")
+        if not np.all(np.isfinite(force)):
+            raise ValueError(f"contact forces must be finite, got {force.tolist()}")
+        if self._static_lu is None:
+            self._static_lu = sla.splu(self.K.tocsc(), permc_spec="MMD_ATA")
+        u = self._static_lu.solve(self.rail_load(x, force))
+        support = np.zeros(0)
+        if self.gap_rows is not None:
+            if self._static_support is None:
+                columns = self._static_lu.solve(self.gap_rows.T.toarray())
+                own = self.gap_rows @ columns
+                self._static_support = (columns, 0.5 * (own + own.T) + np.diag(self.inv_k))
+            columns, compliance = self._static_support
+            support = solve_lcp(compliance, self.gap - self.gap_rows @ u)
+            u = u - columns @ support
+        zeros = np.zeros_like(u)
+        return DirectState(u=u, v=zeros, a=zeros.copy(), x=x, force=force,
+                           speed=np.broadcast_to(np.asarray(speed, dtype=float),
+                                                 x.shape).copy(),
+                           previous_step=0.0, support_force=support).freeze()
+
+    def step(self, state: DirectState, x_end: np.ndarray, force_end: np.ndarray, h: float
+             ) -> tuple[DirectState, TrackOutputs]:
+        """Advance ``state`` by h to contacts at ``x_end`` (m) with forces ``force_end`` (N)
+        at the end of the step. Returns (new read-only state, outputs there); ``state`` is not
+        changed. ValueError for a contact off the track or a non-positive or non-finite h."""
+        if not (isinstance(h, (int, float, np.floating)) and math.isfinite(h) and h > 0):
+            raise ValueError(f"step size h = {h!r} s: must be a finite positive number")
+        h = float(h)
+        x_end = np.asarray(x_end, dtype=float).ravel()
+        force_end = np.asarray(force_end, dtype=float).ravel()
+        if x_end.shape != state.x.shape or force_end.shape != state.x.shape:
+            raise ValueError(f"{x_end.size} positions and {force_end.size} forces for "
+                             f"{state.x.size} contacts")
+        if not np.all(np.isfinite(force_end)):
+            raise ValueError(f"contact forces must be finite, got {force_end.tolist()}")
+        op = self._operator(h)
+        contacts = self._contacts_at(x_end, op)
+        free = self._free_response(state, op)
+        load = contacts.rows.spread @ force_end
+        u = free.u + contacts.solved @ load
+        support = np.zeros(0)
+        if self.gap_rows is not None:
+            trial = self.gap_rows @ free.u + contacts.closure @ load
+            support = solve_lcp(op.support_compliance, self.gap - trial)
+            u = u - op.support_columns @ support
+            if self.reuse:
+                self._active[(contacts.rows.x.tobytes(), h)] = _freeze(support > 0)
+                while len(self._active) > _CONTACT_CACHE_SIZE:
+                    self._active.pop(next(iter(self._active)))
+        a = op.acceleration_gain * (u - free.u_pred)
+        v = free.v_pred + op.velocity_gain * (u - free.u_pred)
+        new = DirectState(u=u, v=v, a=a, x=contacts.rows.x, force=force_end.copy(),
+                          speed=(x_end - state.x) / h, previous_step=h,
+                          support_force=support).freeze()
+        return new, self.outputs(new)
+
+    def compliance(self, x: np.ndarray, speed: np.ndarray, h: float, hp: float
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """(d rail_z / d F, d rail_vz / d F), (P, P) with [i, j] = d output_i / d F_j (m/N,
+        m/(s N)), of the step of length h that ended with the contacts at ``x`` (m), moving
+        at ``speed`` (m/s) over it: N K_eff^-1 N^T and gamma / (beta h) N K_eff^-1 N^T +
+        v_i N'_i K_eff^-1 N^T. ``hp`` (the step before) does not enter (a one-step method);
+        it is accepted for the interface of ``compliance.StepCompliance.matrices``. With
+        hanging sleepers: the compliance with the supports as they are (open, or closed with
+        their contact compliance) at the end of the last step to ``x`` with h, if it was
+        taken; else with open supports."""
+        h = float(h)
+        op = self._operator(h)
+        contacts = self._contacts_at(np.asarray(x, dtype=float), op)
+        rows = contacts.rows
+        speed = np.broadcast_to(np.asarray(speed, dtype=float), rows.x.shape)
+        response = contacts.solved @ rows.spread  # (n, P): K_eff^-1 N^T
+        active = self._active.get((rows.x.tobytes(), h))
+        if active is not None and active.any():
+            # closed supports: S_A = C_AA^-1 (closure_A - gap_A), their load -r_A^T S_A
+            closed = np.linalg.solve(op.support_compliance[np.ix_(active, active)],
+                                     contacts.closure[active] @ rows.spread)
+            response = response - op.support_columns[:, active] @ closed
+        d_z = np.einsum("pd,pdq->pq", rows.n, response[rows.dofs])
+        d_dx = np.einsum("pd,pdq->pq", rows.dn, response[rows.dofs])
+        d_vz = op.velocity_gain * d_z + speed[:, None] * d_dx
+        return d_z, d_vz
