@@ -1,0 +1,305 @@
+"""Direct time integration of the unreduced track (railcosim_fmus.track_ground.direct),
+checked against independent computations: statics by a sparse solve K u = N^T F, the
+trapezoidal rule's steady state by the FE receptance at the bilinear (Tustin) warped
+frequency, moving loads by a Newmark loop written here (and by the reference's run over a
+hanging sleeper), the step compliance by finite differences of the steps, and the modal
+model of the CI track (fixture ci_track)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse.linalg as sla
+from railcosim_fmus.track_ground import MeshParameters, ParameterError, TrackParameters, assemble
+from railcosim_fmus.track_ground.direct import DirectSettings, DirectState, DirectTrack
+from railcosim_fmus.track_ground.receptance import rail_load_vector, unreduced_receptance
+from railcosim_fmus.track_ground.sections import HangingSleeper, parse_track_sections
+
+from railcosim.reference.unreduced import RailLoads, moving_load_over_hanging_sleeper
+
+BAYS = 16
+SLEEPER = 8  # 1-based probe sleeper in the middle of the 16 bays
+GAP = 0.3e-3
+
+
+def _params(ground: str, sections: list | None = None) -> TrackParameters:
+    from dataclasses import replace
+
+    p = TrackParameters.paper(ground, mesh=MeshParameters(bays=BAYS))
+    return replace(p, sections=parse_track_sections(sections)) if sections else p
+
+
+@pytest.fixture(scope="module")
+def stiff():
+    """16 bays (10.4 m) on the paper's stiff ground (1,218 dofs)."""
+    p = _params("stiff")
+    return p, assemble(p)
+
+
+@pytest.fixture(scope="module")
+def hanging():
+    """16 bays on a rigid base, sleeper 8 hanging 0.3 mm above its ballast, with the default
+    (finite) contact stiffness."""
+    kc = HangingSleeper(sleeper=SLEEPER, gap=GAP).contact_stiffness
+    p = _params("rigid", [{"kind": "hanging_sleeper", "sleeper": SLEEPER, "gap": GAP,
+                           "contact_stiffness": kc}])
+    return p, assemble(p), kc
+
+
+def test_dissipation_outside_its_range_is_refused_by_name():
+    for bad in (-0.1, 1.5, float("nan"), "0.5", True):
+        with pytest.raises(ParameterError, match=r"direct\.dissipation = .*\[0, 1\]"):
+            DirectSettings(dissipation=bad)
+    assert DirectSettings(dissipation=0).dissipation == 0
+
+
+def test_static_state_equals_a_sparse_solve(stiff):
+    p, system = stiff
+    x = np.array([p.sleeper_position(SLEEPER) + 0.1, p.sleeper_position(SLEEPER) - 2.8])
+    force = np.array([89.5e3, 91.0e3])
+    soil_x, soil_op = system.soil_surface()
+    track = DirectTrack(system, probes={"sleeper": [SLEEPER - 1], "ballast_bottom": [SLEEPER - 1],
+                                        "soil_surface": [12], "rail": [5.0, 2.1]})
+    np.testing.assert_array_equal(track.soil_surface_x, soil_x)
+    out = track.outputs(track.static_state(x, force))
+    load = sum(f * rail_load_vector(system, xi) for xi, f in zip(x, force, strict=True))
+    u = sla.spsolve(system.K.tocsc(), load)
+    # two LU solves of the same system: round-off, 1e-12
+    np.testing.assert_allclose(out.rail_z, [rail_load_vector(system, xi) @ u for xi in x],
+                               rtol=1e-12)
+    expected = {"sleeper": system.sleepers()[SLEEPER - 1] @ u,
+                "ballast_bottom": system.ballast_bottom()[SLEEPER - 1] @ u,
+                "soil_surface": soil_op[12] @ u,
+                "rail": [rail_load_vector(system, xi) @ u for xi in (5.0, 2.1)]}
+    for name, value in expected.items():
+        np.testing.assert_allclose(out.probes[name]["z"], value, rtol=1e-12, err_msg=name)
+        assert np.all(out.probes[name]["v"] == 0) and np.all(out.probes[name]["a"] == 0)
+    assert np.all(out.rail_vz == 0.0)
+
+
+@pytest.mark.parametrize("frequency", [60.0, 900.0])
+def test_trapezoidal_steady_state_is_the_receptance_at_the_warped_frequency(stiff, frequency):
+    """Newmark's average acceleration rule maps s to (2/h) (z - 1) / (z + 1), z = exp(i w h):
+    the discrete steady state of a load F cos(w t_n) at a fixed point is Re(U z^n) with
+    (K + s C + s^2 M) U = N^T F, s = i (2/h) tan(w h / 2). Started exactly on it (u, u', u''
+    = Re(U), Re(s U), Re(s^2 U)), the steps stay on it; its rail value is the FE receptance
+    at the warped frequency. 1e-8 of the amplitude: round-off of 40 steps."""
+    p, system = stiff
+    h = 2e-4
+    x = p.sleeper_position(SLEEPER) + 0.13
+    omega = 2 * np.pi * frequency
+    warped = 2 / h * np.tan(omega * h / 2)
+    H = unreduced_receptance(system, np.array([warped / (2 * np.pi)]), x, x)[0]
+    amplitude = 20e3
+    load = amplitude * rail_load_vector(system, x)
+    s = 1j * warped
+    K, C, M = (A.tocsc() for A in (system.K, system.C, system.M))
+    U = sla.spsolve((K + s * C + s * s * M).tocsc(), load.astype(complex))
+    track = DirectTrack(system, settings=DirectSettings(dissipation=1.0))
+    state = DirectState(u=U.real.copy(), v=(s * U).real, a=(s * s * U).real, x=np.array([x]),
+                        force=np.array([amplitude]), speed=np.zeros(1)).freeze()
+    z, vz = [], []
+    for n in range(1, 41):
+        state, out = track.step(state, np.array([x]), np.array([amplitude * np.cos(omega * n * h)]),
+                                h)
+        z.append(out.rail_z[0])
+        vz.append(out.rail_vz[0])
+    phase = np.exp(1j * omega * h * np.arange(1, 41))
+    scale = abs(H) * amplitude
+    np.testing.assert_allclose(z, (H * amplitude * phase).real, rtol=0, atol=1e-8 * scale)
+    np.testing.assert_allclose(vz, (s * H * amplitude * phase).real, rtol=0,
+                               atol=1e-8 * scale * warped)
+    # the warping is what makes it exact: at 900 Hz the receptance at the true frequency
+    # differs by more than a per cent
+    if frequency > 500:
+        true = unreduced_receptance(system, np.array([frequency]), x, x)[0]
+        assert abs(true / H - 1) > 1e-2
+
+
+def _newmark_moving_load(system, x0, speed, force, h, steps, read):
+    """The average-acceleration Newmark loop of railcosim.reference.unreduced written out:
+    K_eff u+ = N(x+)^T F + M (4/h^2 u + 4/h u' + u'') + C (2/h u + u'), from the statics.
+    ``read``: (P_out, n) rows; returns their values after each step."""
+    K, C, M = (A.tocsc() for A in (system.K, system.C, system.M))
+    lu = sla.splu((K + (2 / h) * C + (4 / h**2) * M).tocsc())
+    loads = RailLoads(system)
+    u = sla.splu(K).solve(loads.vectors(np.array([x0]))[0] * force)
+    v = np.zeros_like(u)
+    a = np.zeros_like(u)
+    out = []
+    for i in range(1, steps + 1):
+        f = loads.vectors(np.array([x0 + speed * h * i]))[0] * force
+        u_new = lu.solve(f + M @ ((4 / h**2) * u + (4 / h) * v + a) + C @ ((2 / h) * u + v))
+        a = (4 / h**2) * (u_new - u) - (4 / h) * v - a
+        v = (2 / h) * (u_new - u) - v
+        u = u_new
+        out.append(read @ u)
+    return np.array(out)
+
+
+def test_moving_load_equals_an_independent_newmark_loop(stiff):
+    p, system = stiff
+    x0, speed, force, h, steps = 2.0, 200 / 3.6, 85e3, 1e-4, 300  # 1.67 m of travel
+    probes = {"sleeper": [SLEEPER - 1], "rail": [5.0]}
+    track = DirectTrack(system, probes=probes, settings=DirectSettings(dissipation=1.0))
+    state = track.static_state(np.array([x0]), np.array([force]), speed=speed)
+    got = []
+    for i in range(1, steps + 1):
+        state, out = track.step(state, np.array([x0 + speed * h * i]), np.array([force]), h)
+        got.append([out.probes["sleeper"]["z"][0], out.probes["rail"]["z"][0]])
+    loads = RailLoads(system)
+    read = np.vstack([system.sleepers()[SLEEPER - 1].toarray(), loads.vectors(np.array([5.0]))])
+    expected = _newmark_moving_load(system, x0, speed, force, h, steps, read)
+    got = np.array(got)
+    # the same arithmetic in another order: round-off, 1e-10 of the largest value
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-10 * np.abs(expected).max())
+    # and under the load: N(x) u, N(x) u' + v N'(x) u
+    x_end = np.array([x0 + speed * h * steps])
+    N, dN = loads.vectors(x_end)[0], loads.vectors(x_end, 1)[0]
+    assert out.rail_z[0] == pytest.approx(N @ state.u, rel=1e-13)
+    assert out.rail_vz[0] == pytest.approx(N @ state.v + speed * (dN @ state.u), rel=1e-12)
+    assert track.factorisations == 1
+
+
+def test_hanging_sleeper_equals_the_reference_newmark_run(hanging):
+    """The reference's Newmark run over a hanging sleeper (one support, solved at every step
+    end on r K_eff^-1 r^T): the same numbers to round-off."""
+    p, system, kc = hanging
+    xk = p.sleeper_position(SLEEPER)
+    speed, force, h, x0, steps = 200 / 3.6, 8e4, 2e-4, 3.9, 170
+    track = DirectTrack(system, probes={"rail": [xk]}, settings=DirectSettings(1.0))
+    state = track.static_state(np.array([x0]), np.array([force]))
+    z, F, closure = [], [], []
+    for i in range(1, steps + 1):
+        state, out = track.step(state, np.array([x0 + speed * h * i]), np.array([force]), h)
+        z.append(out.probes["rail"]["z"][0])
+        F.append(state.support_force[0])
+        closure.append(out.probes["support"]["z"][0])
+    ref_z, ref_F = moving_load_over_hanging_sleeper(system, x0, speed, force, h, steps, xk,
+                                                    GAP, 1.0 / kc)
+    np.testing.assert_allclose(z, ref_z, rtol=0, atol=1e-10 * np.abs(ref_z).max())
+    np.testing.assert_allclose(F, ref_F, rtol=0, atol=1e-9 * ref_F.max())
+    F, closure = np.array(F), np.array(closure)
+    assert F[0] == 0.0 and F.max() > 2e4  # open at the start, closed under the wheel
+    # complementarity: open supports are within the gap, closed ones at gap + F / k_c
+    closed = F > 0
+    assert np.all(closure[~closed] <= GAP * (1 + 1e-9))
+    np.testing.assert_allclose(closure[closed], GAP + F[closed] / kc, rtol=1e-9)
+
+
+def test_hanging_sleeper_statics_equal_the_reference_lcp(hanging):
+    from railcosim.reference.unreduced import static_rail_deflection
+
+    p, system, _ = hanging
+    track = DirectTrack(system, probes={"rail": [5.0]})
+    rng = np.random.default_rng(14)
+    for _ in range(10):
+        x = rng.uniform(0.5, p.track_length - 0.5, 2)
+        f = rng.uniform(-2e4, 1.5e5, 2)
+        state = track.static_state(x, f)
+        ref = static_rail_deflection(system, x, f, np.array([5.0]))
+        assert state.support_force == pytest.approx(ref.support_force, rel=1e-9, abs=1e-6)
+        assert track.outputs(state).probes["rail"]["z"][0] == pytest.approx(ref.rail[0],
+                                                                            rel=1e-9)
+
+
+def _run(track, x0, speed, forces, h, steps):
+    state = track.static_state(x0, forces(0), speed=speed)
+    for i in range(1, steps + 1):
+        state, _ = track.step(state, x0 + speed * h * i, forces(i), h)
+    return state
+
+
+@pytest.mark.parametrize("rho", [1.0, 0.8])
+@pytest.mark.parametrize("case", ["stiff", "hanging"])
+def test_compliance_equals_finite_differences_of_the_step(stiff, hanging, rho, case):
+    p, system = stiff if case == "stiff" else hanging[:2]
+    track = DirectTrack(system, settings=DirectSettings(dissipation=rho))
+    x0 = np.array([4.0, 6.5]) if case == "stiff" else np.array([p.sleeper_position(SLEEPER) - 0.4,
+                                                               6.9])
+    speed = np.array([50.0, 50.0])
+    h = 1e-4
+
+    def forces(i):
+        return np.array([8e4 + 2e3 * np.sin(0.3 * i), 9e4])
+
+    state = _run(track, x0, speed, forces, h, 20)
+    x_end = state.x + speed * h
+    base_force = np.array([8.3e4, 9.1e4])
+    new, base = track.step(state, x_end, base_force, h)
+    if case == "hanging":
+        assert new.support_force[0] > 0  # the compliance with the support closed
+    d_z, d_vz = track.compliance(new.x, new.speed, h, h)
+    delta = 10.0  # N: the outputs are affine in F (within one active set)
+    for j in range(2):
+        bumped = base_force.copy()
+        bumped[j] += delta
+        _, out = track.step(state, x_end, bumped, h)
+        np.testing.assert_allclose((out.rail_z - base.rail_z) / delta, d_z[:, j], rtol=1e-7,
+                                   atol=1e-8 * np.abs(d_z).max())
+        np.testing.assert_allclose((out.rail_vz - base.rail_vz) / delta, d_vz[:, j], rtol=1e-7,
+                                   atol=1e-8 * np.abs(d_vz).max())
+    # a wheel's own compliance is positive and larger than the other's
+    assert d_z[0, 0] > abs(d_z[0, 1]) and d_z[1, 1] > abs(d_z[1, 0])
+
+
+def test_states_are_frozen_and_repeated_passes_identical(stiff):
+    p, system = stiff
+    probes = {"sleeper": [SLEEPER - 1], "rail": [5.0]}
+    track = DirectTrack(system, probes=probes, settings=DirectSettings(dissipation=0.9))
+    x0, speed, h = np.array([3.0, 5.5]), np.array([40.0, 40.0]), 1e-4
+    state = _run(track, x0, speed, lambda i: np.array([8e4, 9e4]), h, 5)
+    assert state.frozen
+    with pytest.raises(ValueError):
+        state.u[0] = 1.0
+    x_end = state.x + speed * h
+    solves = track.solves
+    first, out1 = track.step(state, x_end, np.array([8.1e4, 9.2e4]), h)
+    # the first pass: one solve of the free response (plus one batch of new unit columns
+    # if a wheel entered a rail element)
+    assert solves + 1 <= track.solves <= solves + 2
+    solves = track.solves
+    other, _ = track.step(state, x_end, np.array([7e4, 9.9e4]), h)
+    again, out2 = track.step(state, x_end, np.array([8.1e4, 9.2e4]), h)
+    # a repeated pass solves nothing: the free response and the columns are reused
+    assert track.solves == solves
+    for name in ("u", "v", "a", "x", "force", "speed"):
+        assert np.array_equal(getattr(first, name), getattr(again, name)), name
+    assert np.array_equal(out1.rail_z, out2.rail_z) and np.array_equal(out1.rail_vz,
+                                                                       out2.rail_vz)
+    assert not out1.probes_computed  # lazy: computed on first read
+    assert np.array_equal(out1.probes["sleeper"]["a"], out2.probes["sleeper"]["a"])
+    assert not np.array_equal(first.u, other.u)
+    # copy: independent and writeable; stepping from a copy gives the same numbers
+    copy = state.copy()
+    assert not copy.frozen
+    copy.u[0] += 0.0
+    from_copy, out3 = track.step(copy.freeze(), x_end, np.array([8.1e4, 9.2e4]), h)
+    np.testing.assert_array_equal(from_copy.u, first.u)
+    copy2 = state.copy()
+    copy2.u[:] = 0.0
+    assert not np.array_equal(state.u, copy2.u)
+    # reuse off: everything recomputed, the same numbers to round-off
+    fresh = DirectTrack(system, probes=probes, settings=DirectSettings(dissipation=0.9),
+                        reuse=False)
+    _, out4 = fresh.step(state, x_end, np.array([8.1e4, 9.2e4]), h)
+    assert out4.probes_computed
+    np.testing.assert_allclose(out4.rail_z, out1.rail_z, rtol=1e-12)
+    np.testing.assert_allclose(out4.probes["sleeper"]["a"], out1.probes["sleeper"]["a"],
+                               rtol=1e-9)
+
+
+def test_bad_inputs_are_refused_by_name(stiff):
+    p, system = stiff
+    track = DirectTrack(system)
+    state = track.static_state(np.array([2.0]), np.array([8e4]))
+    with pytest.raises(ValueError, match=r"contact\[1\]\.x = 99.0 m is outside"):
+        track.step(state, np.array([99.0]), np.array([8e4]), 1e-4)
+    with pytest.raises(ValueError, match="step size h = 0"):
+        track.step(state, np.array([2.0]), np.array([8e4]), 0.0)
+    with pytest.raises(ValueError, match="finite"):
+        track.step(state, np.array([2.0]), np.array([np.nan]), 1e-4)
+    with pytest.raises(ValueError, match="probe 'sleeper' index out of range"):
+        DirectTrack(system, probes={"sleeper": [BAYS]})
+    with pytest.raises(ValueError, match="probe group 'wheel'"):
+        DirectTrack(system, probes={"wheel": [0]})
