@@ -303,3 +303,39 @@ def test_bad_inputs_are_refused_by_name(stiff):
         DirectTrack(system, probes={"sleeper": [BAYS]})
     with pytest.raises(ValueError, match="probe group 'wheel'"):
         DirectTrack(system, probes={"wheel": [0]})
+
+
+def test_moving_load_agrees_with_the_modal_model_and_converges_to_it(ci_track):
+    """A constant 80 kN load at 200 km/h over 0.05 s (2.8 m, centred on sleeper 15) on the
+    30-bay CI stiff track: the direct integration of the FE model against the modal model
+    (MovingLoadTrack, default modal settings, stepped at 5e-5 s: its own step error is 3e-5
+    of the peak against 1e-5 s). Measured (max difference over the run / peak): rail
+    deflection under the load 9.9e-4, 5.4e-4, 3.6e-4 at h = 4e-4, 2e-4, 1e-4 s (3.6e-4 at
+    5e-5 s: the modal model's own reduction error), sleeper displacement 2.8e-4, 7.7e-5,
+    5.2e-5. Asserted: within 6e-4 and 1.5e-4 at 1e-4 s, and falling as h falls."""
+    from railcosim_fmus.track_ground.dynamics import MovingLoadTrack
+
+    _, params, system, model = ci_track("stiff")
+    probes = {"sleeper": [14], "rail": [9.75]}
+    speed, force, duration = 200 / 3.6, 8e4, 0.05
+    x0 = params.sleeper_position(15) - speed * duration / 2
+
+    def run(track, h):
+        state = track.static_state(np.array([x0]), np.array([force]), speed=speed)
+        values = []
+        for i in range(1, round(duration / h) + 1):
+            state, out = track.step(state, np.array([x0 + speed * h * i]), np.array([force]), h)
+            values.append((out.rail_z[0], out.probes["sleeper"]["z"][0]))
+        return np.array(values)
+
+    h_modal = 5e-5
+    modal = run(MovingLoadTrack(model, probes), h_modal)
+    errors = []
+    for h in (4e-4, 2e-4, 1e-4):
+        direct = run(DirectTrack(system, probes), h)
+        every = round(h / h_modal)
+        same_times = modal[every - 1::every]
+        errors.append(np.abs(direct - same_times).max(axis=0) / np.abs(modal).max(axis=0))
+    rail, sleeper = np.array(errors).T
+    assert rail[-1] < 6e-4 and sleeper[-1] < 1.5e-4, errors
+    assert rail[0] > rail[1] > rail[2] and sleeper[0] > sleeper[1] > sleeper[2], errors
