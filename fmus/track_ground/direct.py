@@ -71,7 +71,7 @@ from .parameters import ParameterError
 from .rail import locate_on_rail, rail_shear_ratios
 from .supports import solve_lcp, support_gap_operator
 
-__all__ = ["DirectSettings", "DirectState", "DirectTrack", "generalised_alpha"]
+__all__ = ["DirectSettings", "DirectState", "DirectTrack", "generalised_alpha", "factorise"]
 
 _OPERATOR_CACHE_SIZE = 4
 """Step sizes whose factorisation is kept (a master may halve a step and come back)."""
@@ -118,6 +118,20 @@ def generalised_alpha(rho: float) -> tuple[float, float, float, float]:
     gamma = 0.5 - alpha_m + alpha_f
     beta = 0.25 * (1.0 - alpha_m + alpha_f) ** 2
     return alpha_m, alpha_f, gamma, beta
+
+
+def factorise(matrix: sp.spmatrix) -> sla.SuperLU:
+    """Sparse LU of a symmetric positive-definite matrix (K, K_eff): minimum degree on
+    A^T + A with diagonal pivots (in effect a Cholesky ordering; on the 1000-bay stiff track
+    K_eff's factors have 5.2 M entries against 8.1 M with the MMD_ATA ordering and partial
+    pivoting, and K's 5.2 M against 48 M with MMD_AT_PLUS_A and partial pivoting). Falls back
+    to MMD_ATA with partial pivoting if a diagonal pivot is zero."""
+    matrix = sp.csc_matrix(matrix)
+    try:
+        return sla.splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                        options={"SymmetricMode": True})
+    except RuntimeError:
+        return sla.splu(matrix, permc_spec="MMD_ATA")
 
 
 def _freeze(array: np.ndarray) -> np.ndarray:
@@ -208,7 +222,7 @@ class _StepOperator:
         self.velocity_gain = gamma / (beta * h)  # d u'+ / d u+
         self.acceleration_gain = 1.0 / (beta * h * h)  # d u''+ / d u+
         effective = (track.K + self.c_damping * track.C + self.c_mass * track.M).tocsc()
-        self.lu = sla.splu(effective, permc_spec="MMD_ATA")
+        self.lu = factorise(effective)
         self.columns: OrderedDict[int, np.ndarray] = OrderedDict()
         self.capacity = _MIN_COLUMNS
         self.solves = 0
@@ -494,7 +508,7 @@ class DirectTrack:
         if not np.all(np.isfinite(force)):
             raise ValueError(f"contact forces must be finite, got {force.tolist()}")
         if self._static_lu is None:
-            self._static_lu = sla.splu(self.K.tocsc(), permc_spec="MMD_ATA")
+            self._static_lu = factorise(self.K.tocsc())
         u = self._static_lu.solve(self.rail_load(x, force))
         support = np.zeros(0)
         if self.gap_rows is not None:
