@@ -116,6 +116,56 @@ def test_trapezoidal_steady_state_is_the_receptance_at_the_warped_frequency(stif
         assert abs(true / H - 1) > 1e-2
 
 
+@pytest.mark.parametrize("rho", [0.8, 0.0])
+def test_generalised_alpha_steady_state_equals_its_closed_form(stiff, rho):
+    """The generalised-alpha recursion (Chung & Hulbert 1993; written
+    here from the paper, not from direct.py) under F cos(w t_n) at a fixed point has the
+    steady state (U, V, A) z^n, z = exp(i w h), with
+
+        (z - 1) V = h ((1 - gamma) + gamma z) A,  (z - 1) U = h V + h^2 ((1/2 - beta) + beta z) A,
+        ((1 - a_m) z + a_m) M A + ((1 - a_f) z + a_f) (C V + K U) = ((1 - a_f) z + a_f) N^T F.
+
+    Started on it, the steps stay on it (1e-8 of the amplitude, round-off). And it is second
+    order: at 60 Hz its rail value's error against the FE receptance falls 4-fold per halving
+    of h (measured 1.08e-3, 2.71e-4 at h = 2e-4, 1e-4 s for rho = 0.8; 5.6e-3, 1.4e-3 for
+    rho = 0; 1.03e-3, 2.6e-4 for the trapezoidal rho = 1)."""
+    p, system = stiff
+    frequency, amplitude = 60.0, 20e3
+    x = p.sleeper_position(SLEEPER) + 0.13
+    omega = 2 * np.pi * frequency
+    a_m, a_f = (2 * rho - 1) / (rho + 1), rho / (rho + 1)
+    gamma, beta = 0.5 - a_m + a_f, 0.25 * (1 - a_m + a_f) ** 2
+    K, C, M = (A.tocsc() for A in (system.K, system.C, system.M))
+    N = rail_load_vector(system, x)
+
+    def steady_state(h):
+        z = np.exp(1j * omega * h)
+        v_per_a = h * ((1 - gamma) + gamma * z) / (z - 1)
+        u_per_a = (h * v_per_a + h * h * ((0.5 - beta) + beta * z)) / (z - 1)
+        weight_f, weight_m = (1 - a_f) * z + a_f, (1 - a_m) * z + a_m
+        A = sla.spsolve((weight_m * M + weight_f * (v_per_a * C + u_per_a * K)).tocsc(),
+                        weight_f * amplitude * N.astype(complex))
+        return u_per_a * A, v_per_a * A, A, z
+
+    h = 2e-4
+    U, V, A, z = steady_state(h)
+    track = DirectTrack(system, settings=DirectSettings(dissipation=rho))
+    state = DirectState(u=U.real.copy(), v=V.real.copy(), a=A.real.copy(), x=np.array([x]),
+                        force=np.array([amplitude]), speed=np.zeros(1)).freeze()
+    got = []
+    for n in range(1, 41):
+        state, out = track.step(state, np.array([x]), np.array([amplitude * np.cos(omega * n * h)]),
+                                h)
+        got.append(out.rail_z[0])
+    expected = ((N @ U) * z ** np.arange(1, 41)).real
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-8 * abs(N @ U))
+    H = amplitude * unreduced_receptance(system, np.array([frequency]), x, x)[0]
+    error = abs((N @ U) / H - 1)
+    error_half = abs((N @ steady_state(h / 2)[0]) / H - 1)
+    assert 3.6 < error / error_half < 4.4
+    assert error < (2e-3 if rho > 0.5 else 1e-2)
+
+
 def _newmark_moving_load(system, x0, speed, force, h, steps, read):
     """The average-acceleration Newmark loop of railcosim.reference.unreduced written out:
     K_eff u+ = N(x+)^T F + M (4/h^2 u + 4/h u' + u'') + C (2/h u + u'), from the statics.

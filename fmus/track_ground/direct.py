@@ -78,7 +78,7 @@ _OPERATOR_CACHE_SIZE = 4
 _MIN_COLUMNS = 64
 """Unit-load responses K_eff^-1 e_j kept per step size, at least (more when one step's
 contacts need more: 2 per contact are new whenever it enters a rail element)."""
-_CONTACT_CACHE_SIZE = 8
+_CONTACT_CACHE_SIZE = 4
 """Contact position sets whose columns are kept (a step needs one; more cover rollbacks)."""
 _FREE_CACHE_SIZE = 4
 """States whose free response is kept."""
@@ -91,16 +91,20 @@ class DirectSettings:
     Attributes:
         dissipation: rho_infinity, the spectral radius of the generalised-alpha method at
             infinite frequency (Chung & Hulbert 1993), in [0, 1]. 1 is the trapezoidal rule
-            (Newmark's average acceleration), no numerical damping; smaller values damp the
-            modes above about 1 / (2 h) that the moving load's kinks excite but the step does
-            not resolve, keeping second order.
+            (Newmark's average acceleration), no numerical damping, the rule of the unreduced
+            reference (railcosim.reference.unreduced); smaller values damp the modes above
+            about 1 / (2 h), second order kept. Default 1: on a moving load over the 30-bay
+            stiff track at h = 1e-4 s, 0.9 and 0.8 leave the sleeper acceleration's peak error
+            as it is (-1.8 to -2.0 % against h = 1e-5 s) and raise its RMS error (7.1 % at 1,
+            7.5 % at 0.8; docs/track_direct.md, "Numerical dissipation").
     """
 
     dissipation: float = param(
         1.0, unit="1",
         doc="Spectral radius at infinite frequency of the generalised-alpha integrator "
             "(1: trapezoidal rule, no numerical damping; 0: the most)",
-        source="Chung & Hulbert 1993, J. Appl. Mech. 60:371-375")
+        source="Chung & Hulbert 1993, J. Appl. Mech. 60:371-375; 1: the smallest sleeper "
+               "acceleration error of a moving load at 1e-4 s (docs/track_direct.md)")
 
     def __post_init__(self) -> None:
         value = self.dissipation
@@ -112,7 +116,7 @@ class DirectSettings:
 
 def generalised_alpha(rho: float) -> tuple[float, float, float, float]:
     """(alpha_m, alpha_f, gamma, beta) of the generalised-alpha method for the spectral
-    radius ``rho`` at infinite frequency (Chung & Hulbert 1993, Eqs. 25 and 17)."""
+    radius ``rho`` at infinite frequency (Chung & Hulbert 1993)."""
     alpha_m = (2.0 * rho - 1.0) / (rho + 1.0)
     alpha_f = rho / (rho + 1.0)
     gamma = 0.5 - alpha_m + alpha_f
