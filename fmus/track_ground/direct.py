@@ -554,10 +554,10 @@ class DirectTrack:
             trial = self.gap_rows @ free.u + contacts.closure @ load
             support = solve_lcp(op.support_compliance, self.gap - trial)
             u = u - op.support_columns @ support
-            if self.reuse:
-                self._active[(contacts.rows.x.tobytes(), h)] = _freeze(support > 0)
-                while len(self._active) > _CONTACT_CACHE_SIZE:
-                    self._active.pop(next(iter(self._active)))
+            # the supports closed at the end of this step, for ``compliance``
+            self._active[(contacts.rows.x.tobytes(), h)] = _freeze(support > 0)
+            while len(self._active) > _CONTACT_CACHE_SIZE:
+                self._active.pop(next(iter(self._active)))
         a = op.acceleration_gain * (u - free.u_pred)
         v = free.v_pred + op.velocity_gain * (u - free.u_pred)
         new = DirectState(u=u, v=v, a=a, x=contacts.rows.x, force=force_end.copy(),
