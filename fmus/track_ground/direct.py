@@ -227,6 +227,17 @@ class _StepOperator:
         self.acceleration_gain = 1.0 / (beta * h * h)  # d u''+ / d u+
         effective = (track.K + self.c_damping * track.C + self.c_mass * track.M).tocsc()
         self.lu = factorise(effective)
+        # the state's part of the right-hand side, b = B_u u + B_v u' + B_a u'' + q f with
+        # q = alpha_f / (1 - alpha_f): the predictors expanded (three products, not five)
+        M, C, K = track.M, track.C, track.K
+        q = af / (1.0 - af)
+        self.load_gain = q
+        curvature = h * h * (0.5 - beta)
+        self.history = tuple(sp.csr_matrix(A) for A in (
+            self.c_mass * M + self.c_damping * C - q * K,
+            (h * self.c_mass) * M + (h * self.c_damping - 1.0 - q) * C,
+            (curvature * self.c_mass - am / (1.0 - af)) * M
+            + (curvature * self.c_damping - h * (1.0 - gamma)) * C))
         self.columns: OrderedDict[int, np.ndarray] = OrderedDict()
         self.capacity = _MIN_COLUMNS
         self.solves = 0
@@ -455,18 +466,19 @@ class DirectTrack:
             if found is not None and found.state is state and state.frozen:
                 self._free.move_to_end(key)
                 return found
-        am, af, gamma, beta = self.scheme
+        _, af, gamma, beta = self.scheme
         h = op.h
         u, v, a = state.u, state.v, state.a
         u_pred = u + h * v + (h * h * (0.5 - beta)) * a
         v_pred = v + (h * (1.0 - gamma)) * a
-        rhs = self.M @ (op.c_mass * u_pred - (am / (1.0 - af)) * a) + \
-            self.C @ (op.c_damping * u_pred - v_pred)
+        B_u, B_v, B_a = op.history
+        rhs = B_u @ u + B_v @ v + B_a @ a
         if af != 0.0:
-            load = self.rail_load(state.x, state.force)
+            # the start load: the equilibrium at the start enters with alpha_f
+            rows = self._located(state.x)
+            rhs[rows.columns] += op.load_gain * (rows.spread @ state.force)
             if self.gap_rows is not None and state.support_force.size:
-                load = load - self.gap_rows.T @ state.support_force
-            rhs = rhs + (af / (1.0 - af)) * (load - self.K @ u - self.C @ v)
+                rhs -= op.load_gain * (self.gap_rows.T @ state.support_force)
         found = _Free(state, _freeze(op.solve(rhs)), _freeze(u_pred), _freeze(v_pred))
         if self.reuse and state.frozen:
             self._free[key] = found
