@@ -389,3 +389,25 @@ def test_moving_load_agrees_with_the_modal_model_and_converges_to_it(ci_track):
     rail, sleeper = np.array(errors).T
     assert rail[-1] < 6e-4 and sleeper[-1] < 1.5e-4, errors
     assert rail[0] > rail[1] > rail[2] and sleeper[0] > sleeper[1] > sleeper[2], errors
+
+
+def test_evicted_unit_columns_are_solved_again_with_the_same_numbers(stiff, monkeypatch):
+    """Two wheels run 1.1 m (7 rail elements each) with room for 16 unit columns only: the
+    kept columns stay within that bound and the run equals one that recomputes everything
+    (reuse off) to round-off."""
+    import railcosim_fmus.track_ground.direct as direct
+
+    monkeypatch.setattr(direct, "_MIN_COLUMNS", 4)
+    p, system = stiff
+    x0, speed, h = np.array([3.0, 5.5]), np.array([55.0, 55.0]), 1e-4
+
+    def forces(i):
+        return np.array([8e4 + 5e3 * np.sin(0.05 * i), 9e4])
+
+    kept = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]})
+    fresh = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]}, reuse=False)
+    a, b = _run(kept, x0, speed, forces, h, 200), _run(fresh, x0, speed, forces, h, 200)
+    (operator,) = kept._operators.values()
+    assert operator.capacity == 16 and len(operator.columns) <= 16
+    np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12 * np.abs(b.u).max())
+    np.testing.assert_allclose(a.a, b.a, rtol=0, atol=1e-9 * np.abs(b.a).max())
