@@ -411,3 +411,62 @@ def test_evicted_unit_columns_are_solved_again_with_the_same_numbers(stiff, monk
     assert operator.capacity == 16 and len(operator.columns) <= 16
     np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12 * np.abs(b.u).max())
     np.testing.assert_allclose(a.a, b.a, rtol=0, atol=1e-9 * np.abs(b.a).max())
+
+
+def test_coupled_to_a_bogie_by_its_compliance_equals_the_unreduced_reference(stiff):
+    """The coupled step a master's Newton update makes, written with DirectTrack: the rail
+    under the wheels with zero end forces (the free response) and the step compliance give
+    the compression affine in the forces, the Hertz law is solved on it (the reference's
+    vehicle Newmark and contact solver), and the step is taken with those forces. This must
+    be the unreduced reference's monolithic step (railcosim.reference.unreduced.UnreducedSolver,
+    the same Newmark on the same FE model): X2000 bogie at 200 km/h over the default
+    irregularity, 150 steps of 1e-4 s on the 16-bay stiff track. Forces and rail deflections
+    agree to 1e-9 relative (the contact Newton's tolerance is 1e-6 N on 90 kN; measured
+    8e-8 N and 4e-16 m, 1e-12 relative)."""
+    from railcosim_fmus.vehicle.contact import contact_compression, solve_contact_forces
+    from railcosim_fmus.vehicle.parameters import x2000_parameters
+
+    from railcosim.irregularity import default_profile_path
+    from railcosim.reference import ProbePoints, RailSurface, ReferenceCase
+    from railcosim.reference.unreduced import UnreducedSettings, UnreducedSolver
+
+    p, system = stiff
+    h = 1e-4
+    case = ReferenceCase(vehicle=x2000_parameters(2), track=p, stop_time=0.015,
+                         output_interval=1e-3, first_wheel_position=6.5,
+                         surface=RailSurface.from_csv(default_profile_path()),
+                         probes=ProbePoints(SLEEPER, 5.0, 5.0))
+    solver = UnreducedSolver(case, system, UnreducedSettings(step=h))
+    reference = solver.initial_state()
+    track = DirectTrack(system, settings=DirectSettings(dissipation=1.0))
+    state = track.static_state(case.wheel_positions(0.0), reference.force, speed=case.speed)
+    q, qv, qa, force = reference.q, reference.qv, reference.qa, reference.force
+    vm, law = solver.vehicle, case.vehicle.contact_law
+    c0, c1 = 4.0 / h**2, 2.0 / h
+    worst_force = worst_rail = 0.0
+    forces = []
+    for k in range(1, 151):
+        reference, _, _ = solver.step(reference, h, k * h)
+        x = case.wheel_positions(k * h)
+        _, free = track.step(state, x, np.zeros_like(force), h)
+        d_z, _ = track.compliance(x, (x - state.x) / h, h, state.previous_step)
+        q_free = solver._vehicle_inverse @ (
+            vm.constant_force + np.diag(vm.mass) @ (c0 * q + (4.0 / h) * qv + qa)
+            + vm.damping @ (c1 * q + qv))
+        q_per_force = -solver._vehicle_inverse[:, vm.wheel_index]
+        compression = contact_compression(q_free[vm.wheel_index], free.rail_z, case.surface.z(x))
+        force, _, _ = solve_contact_forces(law, compression, q_per_force[vm.wheel_index] - d_z,
+                                           force, 1e-6, 30)
+        state, out = track.step(state, x, force, h)
+        q_new = q_free + q_per_force @ force
+        qa_new = c0 * (q_new - q) - (4.0 / h) * qv - qa
+        qv = qv + 0.5 * h * (qa + qa_new)
+        q, qa = q_new, qa_new
+        forces.append(force)
+        worst_force = max(worst_force, float(np.max(np.abs(force - reference.force))))
+        rail_reference = solver.snapshot(reference).rail_deflection
+        worst_rail = max(worst_rail, float(np.max(np.abs(out.rail_z - rail_reference))))
+    assert worst_force <= 1e-9 * np.max(np.abs(reference.force))
+    assert worst_rail <= 1e-9 * np.max(np.abs(out.rail_z))
+    # and the run is dynamic: the irregularity and the sleepers make the forces vary
+    assert np.min(np.ptp(np.array(forces), axis=0)) > 5e3
