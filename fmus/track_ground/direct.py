@@ -79,7 +79,8 @@ _MIN_COLUMNS = 64
 """Unit-load responses K_eff^-1 e_j kept per step size, at least (more when one step's
 contacts need more: 2 per contact are new whenever it enters a rail element)."""
 _CONTACT_CACHE_SIZE = 4
-"""Contact position sets whose columns are kept (a step needs one; more cover rollbacks)."""
+"""Sets of rail dofs under the contacts whose stacked columns are kept (a step needs one;
+more cover rollbacks and a contact entering a new element)."""
 _FREE_CACHE_SIZE = 4
 """States whose free response is kept."""
 
@@ -361,7 +362,8 @@ class DirectTrack:
         self._operators: OrderedDict[float, _StepOperator] = OrderedDict()
         self._static_lu: sla.SuperLU | None = None
         self._static_support: tuple[np.ndarray, np.ndarray] | None = None
-        self._contacts: OrderedDict[tuple[bytes, float], _Contacts] = OrderedDict()
+        self._blocks: OrderedDict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = \
+            OrderedDict()
         self._free: OrderedDict[tuple[int, float], _Free] = OrderedDict()
         self._rows_cache: OrderedDict[bytes, _RailRows] = OrderedDict()
         self._active: dict[tuple[bytes, float], np.ndarray] = {}
@@ -437,27 +439,28 @@ class DirectTrack:
         return op
 
     def _contacts_at(self, x: np.ndarray, op: _StepOperator) -> _Contacts:
-        key = (np.asarray(x, dtype=float).tobytes(), op.h)
-        if self.reuse:
-            found = self._contacts.get(key)
-            if found is not None and self._operators.get(op.h) is op:
-                self._contacts.move_to_end(key)
-                return found
         rows = self._located(x)
-        if self.reuse:
-            solved = op.unit_responses(rows.columns, self._n)
+        # the stacked columns depend on the set of rail dofs only, which stays the same while
+        # no contact enters a new element (28 steps in 29 at 200 km/h and 1e-4 s)
+        key = (rows.columns.tobytes(), op.h)
+        block = self._blocks.get(key) if self.reuse else None
+        if block is None:
+            if self.reuse:
+                solved = op.unit_responses(rows.columns, self._n)
+            else:
+                unit = np.zeros((self._n, rows.columns.size))
+                unit[rows.columns, np.arange(rows.columns.size)] = 1.0
+                solved = op.solve(unit)
+            closure = (self.gap_rows @ solved if self.gap_rows is not None
+                       else np.zeros((0, rows.columns.size)))
+            block = (_freeze(solved), _freeze(np.asarray(closure)))
+            if self.reuse:
+                self._blocks[key] = block
+                if len(self._blocks) > _CONTACT_CACHE_SIZE:
+                    self._blocks.popitem(last=False)
         else:
-            unit = np.zeros((self._n, rows.columns.size))
-            unit[rows.columns, np.arange(rows.columns.size)] = 1.0
-            solved = op.solve(unit)
-        closure = (self.gap_rows @ solved if self.gap_rows is not None
-                   else np.zeros((0, rows.columns.size)))
-        found = _Contacts(rows, _freeze(solved), _freeze(np.asarray(closure)))
-        if self.reuse:
-            self._contacts[key] = found
-            if len(self._contacts) > _CONTACT_CACHE_SIZE:
-                self._contacts.popitem(last=False)
-        return found
+            self._blocks.move_to_end(key)
+        return _Contacts(rows, *block)
 
     def _free_response(self, state: DirectState, op: _StepOperator) -> _Free:
         key = (id(state), op.h)
