@@ -39,9 +39,9 @@ one solve for the state's free response u* per step, and the unit responses K_ef
 the rail dofs j, which change only when a contact enters a new rail element and are kept
 (least recently used, per step size). Everything a master's repeated passes of one step
 share is cached: the free response on (the state object, h), the stacked columns on (the
-set of rail dofs under the contacts, h), so that neither a repeated pass nor a step whose
-contacts stay in their elements copies or solves anything: it costs one (n, 4 P) product and
-the end state (O(n P)).
+set of rail dofs under the contacts, h). A new step whose contacts stay in their elements
+costs the one solve and no column work; a repeated pass solves nothing: one (n, 4 P) product
+and the end state (O(n P)).
 
 The rail outputs are exactly affine in the end forces: rail_z = N(x+) u+ and rail_vz =
 N(x+) u'+ + v N'(x+) u+ (v the contact's speed over the step), with u'+ = u'_p + gamma /
