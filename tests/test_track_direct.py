@@ -470,3 +470,25 @@ def test_coupled_to_a_bogie_by_its_compliance_equals_the_unreduced_reference(sti
     assert worst_rail <= 1e-9 * np.max(np.abs(out.rail_z))
     # and the run is dynamic: the irregularity and the sleepers make the forces vary
     assert np.min(np.ptp(np.array(forces), axis=0)) > 5e3
+
+
+def test_halved_steps_reuse_their_factorisation_and_agree_with_reuse_off(stiff):
+    """A master that halves a step and returns: one factorisation per step size, kept; the
+    caches keyed on h give the numbers of a track that recomputes everything."""
+    p, system = stiff
+    kept = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]}, settings=DirectSettings(0.9))
+    fresh = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]}, settings=DirectSettings(0.9),
+                        reuse=False)
+    sizes = [1e-4, 5e-5, 5e-5, 1e-4, 1e-4, 5e-5, 5e-5, 1e-4] * 3
+    x, speed = np.array([4.0]), 55.0
+    a = kept.static_state(x, np.array([8e4]), speed=speed)
+    b = fresh.static_state(x, np.array([8e4]), speed=speed)
+    for k, h in enumerate(sizes):
+        x = x + speed * h
+        force = np.array([8e4 + 4e3 * np.sin(0.7 * k)])
+        a, out_a = kept.step(a, x, force, h)
+        b, out_b = fresh.step(b, x, force, h)
+        np.testing.assert_allclose(out_a.rail_z, out_b.rail_z, rtol=1e-12)
+        np.testing.assert_allclose(out_a.probes["sleeper"]["a"], out_b.probes["sleeper"]["a"],
+                                   rtol=1e-9)
+    assert kept.factorisations == 2
