@@ -73,7 +73,8 @@ from .parameters import ParameterError
 from .rail import locate_on_rail, rail_shear_ratios
 from .supports import solve_lcp, support_gap_operator
 
-__all__ = ["DirectSettings", "DirectState", "DirectTrack", "generalised_alpha", "factorise"]
+__all__ = ["DirectSettings", "DirectState", "DirectTrack", "RADAU_A", "RADAU_NODES",
+           "SCHEMES", "factorise", "generalised_alpha"]
 
 _OPERATOR_CACHE_SIZE = 4
 """Step sizes whose factorisation is kept (a master may halve a step and come back)."""
@@ -85,6 +86,20 @@ _CONTACT_CACHE_SIZE = 4
 more cover rollbacks and a contact entering a new element)."""
 _FREE_CACHE_SIZE = 4
 """States whose free response is kept."""
+
+SCHEMES = ("trapezoidal", "radau")
+"""The time integrators of ``DirectSettings.scheme``."""
+
+# The 2-stage Radau IIA method (Hairer & Wanner 1996, Sect. IV.5, Table 5.5): nodes c = (1/3,
+# 1), coefficients A. A^-1 = [[3/2, 1/2], [-9/2, 5/2]] has the eigenvalues mu, conj(mu) with
+# mu = 2 + i sqrt(2) and the eigenvectors p = (1, 1 + 2 sqrt(2) i), conj(p): A^-1 = P diag(mu,
+# conj mu) P^-1 with P = [p, conj p]. The second eigen-stage is the conjugate of the first.
+RADAU_NODES = (1.0 / 3.0, 1.0)
+RADAU_A = ((5.0 / 12.0, -1.0 / 12.0), (3.0 / 4.0, 1.0 / 4.0))
+_RADAU_MU = complex(2.0, math.sqrt(2.0))
+_RADAU_P = np.array([[1.0, 1.0], [complex(1.0, 2.0 * math.sqrt(2.0)),
+                                   complex(1.0, -2.0 * math.sqrt(2.0))]])
+_RADAU_PI = np.linalg.inv(_RADAU_P)
 
 
 @dataclass(frozen=True)
@@ -99,7 +114,12 @@ class DirectSettings:
             about 1 / (2 h), second order kept. Default 1: on a moving load over the 30-bay
             stiff track at h = 1e-4 s, 0.9 and 0.8 leave the sleeper acceleration's peak error
             as it is (-1.8 to -2.0 % against h = 1e-5 s) and raise its RMS error (7.1 % at 1,
-            7.5 % at 0.8; docs/track_direct.md, "Numerical dissipation").
+            7.5 % at 0.8; docs/track_direct.md, "Numerical dissipation"). Used by the
+            scheme 'trapezoidal' only.
+        scheme: the time integrator: 'trapezoidal' (the generalised-alpha family above,
+            second order) or 'radau' (the 2-stage Radau IIA method, Hairer & Wanner, Solving
+            Ordinary Differential Equations II, 1996, Sect. IV.5: third order, L-stable,
+            stiffly accurate; one complex factorisation per step size).
     """
 
     dissipation: float = param(
@@ -109,7 +129,18 @@ class DirectSettings:
         source="Chung & Hulbert 1993, J. Appl. Mech. 60:371-375; 1: the smallest sleeper "
                "acceleration error of a moving load at 1e-4 s (docs/track_direct.md)")
 
+    scheme: str = param(
+        "trapezoidal", unit=None,
+        doc="Time integrator of the track: 'trapezoidal' (generalised alpha, second order, "
+            "damped by direct.dissipation) or 'radau' (2-stage Radau IIA, third order, "
+            "L-stable)",
+        source="Chung & Hulbert 1993; Hairer & Wanner 1996, Sect. IV.5",
+        choices=SCHEMES)
+
     def __post_init__(self) -> None:
+        if not isinstance(self.scheme, str) or self.scheme not in SCHEMES:
+            raise ParameterError(f"direct.scheme = {self.scheme!r}: must be one of "
+                                 f"{', '.join(SCHEMES)}")
         value = self.dissipation
         if (isinstance(value, bool) or not isinstance(value, (int, float))
                 or not math.isfinite(value) or not 0.0 <= value <= 1.0):
@@ -251,16 +282,18 @@ class _StepOperator:
             own = track.gap_rows @ self.support_columns
             self.support_compliance = 0.5 * (own + own.T) + np.diag(track.inv_k)
 
+    dtype: type = float
+
     def solve(self, rhs: np.ndarray) -> np.ndarray:
         self.solves += 1
-        return self.lu.solve(rhs)
+        return self.lu.solve(np.asarray(rhs, dtype=self.dtype))
 
     def unit_responses(self, dofs: np.ndarray, n_dofs: int) -> np.ndarray:
         """(n, k) columns K_eff^-1 e_j for the free dofs j = ``dofs`` (solved for those not
         kept, in one call)."""
         missing = [int(j) for j in dofs if int(j) not in self.columns]
         if missing:
-            unit = np.zeros((n_dofs, len(missing)))
+            unit: np.ndarray = np.zeros((n_dofs, len(missing)), dtype=self.dtype)
             unit[missing, np.arange(len(missing))] = 1.0
             solved = self.solve(unit)
             for i, j in enumerate(missing):
@@ -271,7 +304,69 @@ class _StepOperator:
         while len(self.columns) > self.capacity:
             self.columns.popitem(last=False)
         return np.column_stack([self.columns[int(j)] for j in dofs]) if len(dofs) else \
-            np.zeros((n_dofs, 0))
+            np.zeros((n_dofs, 0), dtype=self.dtype)
+
+
+class _RadauOperator(_StepOperator):
+    """The 2-stage Radau IIA step of one step size h on M u'' + C u' + K u = f.
+
+    In first-order form with the stage increments dU_i = U_i - u, dV_i = V_i - u' (i = 1, 2 at
+    t + c_i h) the stage equations are dU = h A (u' 1 + dV), M (A^-1 dV) / h = f_i - K (u + dU_i)
+    - C (u' + dV_i). In the eigen-coordinates of A^-1 (e = P^-1 dU, d = P^-1 dV, o = P^-1 (1,
+    1), g = P^-1 (f_1, f_2); sigma_m = mu_m / h) they decouple:
+
+        d_m = sigma_m e_m - o_m u',
+        Z_m e_m = g_m - o_m K u + sigma_m o_m M u',   Z_m = K + sigma_m C + sigma_m^2 M,
+
+    and the second pair is the conjugate of the first: ONE complex factorisation of Z = Z_1
+    and one complex solve per step. The end values are the last stage's (stiffly accurate):
+    u+ = u + 2 Re(P_21 e_1), u'+ = u' + 2 Re(P_21 d_1), u''+ = 2 Re(P_21 sigma_1 d_1) (the
+    end stage's acceleration, from the stage equations: no mass solve).
+
+    ``support_columns`` = Z^-1 r^T (complex); a support force S linear over the step (S_0 at
+    its start, S at its end: stage loads (2/3 S_0 + 1/3 S, S)) moves the end closures by
+    -W S with the real symmetric ``support_compliance`` W = r R_u + D (R_u = 2 Re(P_21 w
+    Z^-1 r^T), w = P^-1_11 / 3 + P^-1_12), positive definite (the step's response of a
+    mode to a load ramp is positive for every h omega)."""
+
+    dtype = complex
+
+    def __init__(self, track: DirectTrack, h: float) -> None:
+        self.h = h
+        self.sigma = _RADAU_MU / h
+        self.end_row = complex(_RADAU_P[1, 0])
+        self.stage_weights = (complex(_RADAU_PI[0, 0]), complex(_RADAU_PI[0, 1]))
+        self.ones = complex(_RADAU_PI[0, 0] + _RADAU_PI[0, 1])
+        self.ramp_weight = self.stage_weights[0] / 3.0 + self.stage_weights[1]
+        sigma = self.sigma
+        effective = (track.K.astype(complex) + sigma * track.C + (sigma * sigma) * track.M)
+        self.lu = factorise(effective.tocsc())
+        # the state's part of the right-hand side: - o K u + sigma o M u'
+        self.history = (sp.csr_matrix(-self.ones * track.K),
+                        sp.csr_matrix((sigma * self.ones) * track.M))
+        self.columns = OrderedDict()
+        self.capacity = _MIN_COLUMNS
+        self.solves = 0
+        n = track.n_dofs
+        self.support_columns = np.zeros((n, 0), dtype=complex)
+        self.support_compliance = np.zeros((0, 0))
+        self.support_u = np.zeros((n, 0))
+        self.support_v = np.zeros((n, 0))
+        if track.gap_rows is not None:
+            self.support_columns = self.solve(track.gap_rows.T.toarray())
+            weighted = self.ramp_weight * self.support_columns
+            self.support_u = self.to_u(weighted)
+            self.support_v = self.to_v(weighted)
+            own = track.gap_rows @ self.support_u
+            self.support_compliance = 0.5 * (own + own.T) + np.diag(track.inv_k)
+
+    def to_u(self, e: np.ndarray) -> np.ndarray:
+        """The end displacement of eigen-stage values e: 2 Re(P_21 e)."""
+        return 2.0 * (self.end_row * e).real
+
+    def to_v(self, e: np.ndarray) -> np.ndarray:
+        """The end velocity of the load part of e (d = sigma e): 2 Re(P_21 sigma e)."""
+        return 2.0 * ((self.end_row * self.sigma) * e).real
 
 
 @dataclass(frozen=True)
@@ -293,6 +388,30 @@ class _Free:
     u: np.ndarray
     u_pred: np.ndarray
     v_pred: np.ndarray
+
+
+@dataclass(frozen=True)
+class _RadauContacts:
+    """What one Radau step's positions give: the rail rows at the end (``rows``, the outputs)
+    and at the first stage (``mid``, t + h/3), the union of their free dofs ``columns`` with
+    the loads per unit contact force of both stages on them (k, P), the solved complex
+    columns Z^-1 e_j (n, k) and the closures' response to them (n_hanging, k)."""
+
+    rows: _RailRows
+    mid: _RailRows
+    spread_mid: np.ndarray
+    spread_end: np.ndarray
+    solved: np.ndarray
+    closure: np.ndarray
+
+
+@dataclass(frozen=True)
+class _RadauFree:
+    """The free response of a state over one Radau step: the first eigen-stage e_1 with the
+    contact loads zero (the start's support forces included)."""
+
+    state: DirectState
+    e: np.ndarray
 
 
 class DirectTrack:
@@ -319,6 +438,10 @@ class DirectTrack:
             raise TypeError(f"settings must be a DirectSettings, got {type(settings).__name__}")
         self.reuse = reuse_default() if reuse is None else bool(reuse)
         self.scheme = generalised_alpha(float(self.settings.dissipation))
+        """(alpha_m, alpha_f, gamma, beta) of the generalised-alpha method (scheme
+        'trapezoidal'; not used by 'radau')."""
+        self.radau = self.settings.scheme == "radau"
+        """True for the 2-stage Radau IIA integrator (``DirectSettings.scheme``)."""
         self.M, self.C, self.K = (sp.csr_matrix(A) for A in (system.M, system.C, system.K))
         n = self.K.shape[0]
         self._n = n
@@ -366,7 +489,7 @@ class DirectTrack:
         self._static_support: tuple[np.ndarray, np.ndarray] | None = None
         self._blocks: OrderedDict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = \
             OrderedDict()
-        self._free: OrderedDict[tuple[int, float], _Free] = OrderedDict()
+        self._free: OrderedDict[tuple[int, float], _Free | _RadauFree] = OrderedDict()
         self._rows_cache: OrderedDict[bytes, _RailRows] = OrderedDict()
         self._active: dict[tuple[bytes, float], np.ndarray] = {}
         self.factorisations = 0
@@ -431,7 +554,7 @@ class DirectTrack:
     def _operator(self, h: float) -> _StepOperator:
         op = self._operators.get(h)
         if op is None:
-            op = _StepOperator(self, h)
+            op = _RadauOperator(self, h) if self.radau else _StepOperator(self, h)
             self.factorisations += 1
             self._operators[h] = op
             if len(self._operators) > _OPERATOR_CACHE_SIZE:
@@ -468,7 +591,7 @@ class DirectTrack:
         key = (id(state), op.h)
         if self.reuse:
             found = self._free.get(key)
-            if found is not None and found.state is state and state.frozen:
+            if isinstance(found, _Free) and found.state is state and state.frozen:
                 self._free.move_to_end(key)
                 return found
         _, af, gamma, beta = self.scheme
@@ -490,6 +613,108 @@ class DirectTrack:
             if len(self._free) > _FREE_CACHE_SIZE:
                 self._free.popitem(last=False)
         return found
+
+    def _radau_contacts(self, x_mid: np.ndarray, x_end: np.ndarray,
+                        op: _StepOperator) -> _RadauContacts:
+        mid, rows = self._located(x_mid), self._located(x_end)
+        columns = np.union1d(mid.columns, rows.columns)
+        spreads = []
+        for located in (mid, rows):
+            spread = np.zeros((columns.size, located.spread.shape[1]))
+            spread[np.searchsorted(columns, located.columns)] = located.spread
+            spreads.append(_freeze(spread))
+        key = (columns.tobytes(), op.h)
+        block = self._blocks.get(key) if self.reuse else None
+        if block is None:
+            if self.reuse:
+                solved = op.unit_responses(columns, self._n)
+            else:
+                unit = np.zeros((self._n, columns.size), dtype=complex)
+                unit[columns, np.arange(columns.size)] = 1.0
+                solved = op.solve(unit)
+            closure = (self.gap_rows @ solved if self.gap_rows is not None
+                       else np.zeros((0, columns.size), dtype=complex))
+            block = (_freeze(solved), _freeze(np.asarray(closure)))
+            if self.reuse:
+                self._blocks[key] = block
+                if len(self._blocks) > _CONTACT_CACHE_SIZE:
+                    self._blocks.popitem(last=False)
+        else:
+            self._blocks.move_to_end(key)
+        return _RadauContacts(rows, mid, spreads[0], spreads[1], *block)
+
+    def _radau_free(self, state: DirectState, op: _RadauOperator) -> _RadauFree:
+        key = (id(state), op.h)
+        if self.reuse:
+            found = self._free.get(key)
+            if isinstance(found, _RadauFree) and found.state is state and state.frozen:
+                self._free.move_to_end(key)
+                return found
+        B_u, B_v = op.history
+        rhs = B_u @ state.u + B_v @ state.v
+        if self.gap_rows is not None and state.support_force.size:
+            # the start's support forces enter the first stage with 2/3 (linear over the step)
+            rhs = rhs - (op.stage_weights[0] * 2.0 / 3.0) * (self.gap_rows.T @ state.support_force)
+        found = _RadauFree(state, _freeze(op.solve(rhs)))
+        if self.reuse and state.frozen:
+            self._free[key] = found
+            if len(self._free) > _FREE_CACHE_SIZE:
+                self._free.popitem(last=False)
+        return found
+
+    def _radau_step(self, state: DirectState, x_end: np.ndarray, force_end: np.ndarray,
+                    h: float) -> tuple[DirectState, TrackOutputs]:
+        """The Radau IIA step (``_RadauOperator``): the contacts at x(t + h/3) with the force
+        2/3 F_0 + 1/3 F+ in the first stage, at x+ with F+ in the second (positions and
+        forces linear over the step)."""
+        op = self._operator(h)
+        assert isinstance(op, _RadauOperator)
+        x_mid = state.x + (x_end - state.x) / 3.0
+        contacts = self._radau_contacts(x_mid, x_end, op)
+        free = self._radau_free(state, op)
+        w1, w2 = op.stage_weights
+        mid_force = (2.0 / 3.0) * state.force + (1.0 / 3.0) * force_end
+        load = w1 * (contacts.spread_mid @ mid_force) + w2 * (contacts.spread_end @ force_end)
+        e = free.e + contacts.solved @ load
+        support = np.zeros(0)
+        if self.gap_rows is not None:
+            trial = self.gap_rows @ (state.u + op.to_u(e))
+            support = solve_lcp(op.support_compliance, self.gap - trial)
+            e = e - op.support_columns @ (op.ramp_weight * support)
+            self._active[(contacts.rows.x.tobytes(), h)] = _freeze(support > 0)
+            while len(self._active) > _CONTACT_CACHE_SIZE:
+                self._active.pop(next(iter(self._active)))
+        d = op.sigma * e - op.ones * state.v
+        u = state.u + op.to_u(e)
+        v = state.v + 2.0 * (op.end_row * d).real
+        a = 2.0 * ((op.end_row * op.sigma) * d).real
+        new = DirectState(u=u, v=v, a=a, x=contacts.rows.x, force=force_end.copy(),
+                          speed=(x_end - state.x) / h, previous_step=h,
+                          support_force=support).freeze()
+        return new, self.outputs(new)
+
+    def _radau_compliance(self, x: np.ndarray, speed: np.ndarray, h: float
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        op = self._operator(h)
+        assert isinstance(op, _RadauOperator)
+        x = np.asarray(x, dtype=float).ravel()
+        speed = np.broadcast_to(np.asarray(speed, dtype=float), x.shape)
+        contacts = self._radau_contacts(x - (2.0 / 3.0) * h * speed, x, op)
+        rows = contacts.rows
+        w1, w2 = op.stage_weights
+        per_force = (w1 / 3.0) * contacts.spread_mid + w2 * contacts.spread_end  # (k, P)
+        response = contacts.solved @ per_force  # (n, P), complex
+        d_u, d_v = op.to_u(response), op.to_v(response)
+        active = self._active.get((rows.x.tobytes(), h))
+        if active is not None and active.any():
+            closed = np.linalg.solve(op.support_compliance[np.ix_(active, active)],
+                                     op.to_u(contacts.closure[active] @ per_force))
+            d_u = d_u - op.support_u[:, active] @ closed
+            d_v = d_v - op.support_v[:, active] @ closed
+        d_z = np.einsum("pd,pdq->pq", rows.n, d_u[rows.dofs])
+        d_vz = (np.einsum("pd,pdq->pq", rows.n, d_v[rows.dofs])
+                + speed[:, None] * np.einsum("pd,pdq->pq", rows.dn, d_u[rows.dofs]))
+        return d_z, d_vz
 
     # ------------------------------------------------------------------ outputs
     def outputs(self, state: DirectState) -> TrackOutputs:
@@ -561,6 +786,8 @@ class DirectTrack:
                              f"{state.x.size} contacts")
         if not np.all(np.isfinite(force_end)):
             raise ValueError(f"contact forces must be finite, got {force_end.tolist()}")
+        if self.radau:
+            return self._radau_step(state, x_end, force_end, h)
         op = self._operator(h)
         contacts = self._contacts_at(x_end, op)
         free = self._free_response(state, op)
@@ -593,6 +820,8 @@ class DirectTrack:
         their contact compliance) at the end of the last step to ``x`` with h, if it was
         taken; else with open supports."""
         h = float(h)
+        if self.radau:
+            return self._radau_compliance(x, speed, h)
         op = self._operator(h)
         contacts = self._contacts_at(np.asarray(x, dtype=float), op)
         rows = contacts.rows
