@@ -53,6 +53,18 @@ def test_dissipation_outside_its_range_is_refused_by_name():
     assert DirectSettings(dissipation=0).dissipation == 0
 
 
+def test_scheme_is_one_of_the_named_integrators():
+    from railcosim_fmus.common.schema import schema_fields
+
+    for bad in ("euler", "Radau", "", 2, None):
+        with pytest.raises(ParameterError,
+                           match=r"direct\.scheme = .*: must be one of trapezoidal, radau"):
+            DirectSettings(scheme=bad)
+    (field,) = [f for f in schema_fields(DirectSettings, "direct") if f.name == "direct.scheme"]
+    assert field.type == "String" and field.choices == ("trapezoidal", "radau")
+    assert DirectSettings(0.8, "radau").scheme == "radau"
+
+
 def test_static_state_equals_a_sparse_solve(stiff):
     p, system = stiff
     x = np.array([p.sleeper_position(SLEEPER) + 0.1, p.sleeper_position(SLEEPER) - 2.8])
@@ -166,6 +178,194 @@ def test_generalised_alpha_steady_state_equals_its_closed_form(stiff, rho):
     assert error < (2e-3 if rho > 0.5 else 1e-2)
 
 
+# The 2-stage Radau IIA method (Hairer & Wanner 1996, Sect. IV.5), written here from its
+# collocation form (stage values, real arithmetic), not from direct.py's eigen-decomposition
+# of A^-1 with one complex stage.
+RADAU_A = np.array([[5 / 12, -1 / 12], [3 / 4, 1 / 4]])
+RADAU_C = np.array([1 / 3, 1.0])
+
+
+def _receptance_at(system, N, s):
+    """N (K + s C + s^2 M)^-1 N^T at a complex s (the FE receptance at s = i w)."""
+    K, C, M = (A.tocsc() for A in (system.K, system.C, system.M))
+    return N @ sla.spsolve((K + s * C + s * s * M).tocsc(), N.astype(complex))
+
+
+def _radau_steady_state(system, N, omega, h, sampled=False):
+    """The Radau step's discrete steady state under the load N^T cos(w t_n) (unit amplitude):
+    (u, u', u'') = Re((U, V, A) z^n), z = exp(i w h). The stage values of the step from t_n
+    (U_i z^n at t_n + c_i h) satisfy U_i = U + h (A V_s)_i, V_i = V + h (A W_s)_i,
+    M W_i + C V_i + K U_i = phi_i N^T, and the end is the last stage (U_2 = z U, V_2 = z V).
+    Hence V_s = D U_s, W_s = D V_s with D = A^-1 (I - 1 e_2^T / z) / h; with D = Q diag(lambda)
+    Q^-1 the stages decouple into (K + lambda_k C + lambda_k^2 M) y_k = (Q^-1 phi)_k N^T,
+    U_s = Q y. phi_1 = 2/3 + z/3: DirectTrack's first-stage force, linear between the step's
+    end forces; ``sampled``: the load at t_n + h/3 itself (phi_1 = z^(1/3)). Returns U, V, A."""
+    z = np.exp(1j * omega * h)
+    D = np.linalg.inv(RADAU_A) @ (np.eye(2) - np.outer([1.0, 1.0], [0.0, 1.0]) / z) / h
+    lam, Q = np.linalg.eig(D)
+    phi = np.array([z ** (1 / 3) if sampled else 2 / 3 + z / 3, z])
+    K, C, M = (A.tocsc() for A in (system.K, system.C, system.M))
+    y = [sla.spsolve((K + s * C + s * s * M).tocsc(), w * N.astype(complex))
+         for s, w in zip(lam, np.linalg.solve(Q, phi), strict=True)]
+    U_s = Q @ np.array(y)
+    V_s = D @ U_s
+    return U_s[1] / z, V_s[1] / z, (D @ V_s)[1] / z
+
+
+@pytest.mark.parametrize("frequency", [60.0, 900.0])
+def test_radau_steady_state_equals_its_closed_form(stiff, frequency):
+    """Started on the steady state of _radau_steady_state, the Radau steps stay on it (rail
+    under the load, its rate, a sleeper's acceleration: 1e-8, round-off of 40 steps). Against
+    the FE receptance at 60 Hz its error is second order (measured 4.5e-4, 1.2e-4 at h = 2e-4,
+    1e-4 s; the trapezoidal rule 9.3e-4, 2.3e-4): the first stage's force is interpolated
+    linearly between the step's ends, which is second order (its error, -(w h)^2 / 9 of the
+    stage load, dominates at low frequencies); with the load sampled at t + h/3 the method's
+    own third order shows (1.4e-5, 1.7e-6: 8-fold per halving)."""
+    p, system = stiff
+    h, amplitude = 2e-4, 20e3
+    x = p.sleeper_position(SLEEPER) + 0.13
+    omega = 2 * np.pi * frequency
+    N = rail_load_vector(system, x)
+    U, V, A = (amplitude * y for y in _radau_steady_state(system, N, omega, h))
+    sleeper = system.sleepers()[SLEEPER - 1].toarray().ravel()
+    track = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]},
+                        settings=DirectSettings(scheme="radau"))
+    state = DirectState(u=U.real.copy(), v=V.real.copy(), a=A.real.copy(), x=np.array([x]),
+                        force=np.array([amplitude]), speed=np.zeros(1)).freeze()
+    got = []
+    for n in range(1, 41):
+        state, out = track.step(state, np.array([x]), np.array([amplitude * np.cos(omega * n * h)]),
+                                h)
+        got.append((out.rail_z[0], out.rail_vz[0], out.probes["sleeper"]["a"][0]))
+    phase = np.exp(1j * omega * h * np.arange(1, 41))
+    for got_k, value in zip(np.array(got).T, (N @ U, N @ V, sleeper @ A), strict=True):
+        np.testing.assert_allclose(got_k, (value * phase).real, rtol=0, atol=1e-8 * abs(value))
+    if frequency < 100:
+        H = unreduced_receptance(system, np.array([frequency]), x, x)[0]
+        for sampled, low, high, largest in ((False, 3.6, 4.4, 1.3e-4), (True, 7.2, 8.8, 2e-6)):
+            error = [abs(N @ _radau_steady_state(system, N, omega, step, sampled)[0] / H - 1)
+                     for step in (h, h / 2)]
+            assert low < error[0] / error[1] < high, (sampled, error)
+            assert error[1] < largest, (sampled, error)
+
+
+def test_radau_is_far_more_accurate_than_the_trapezoidal_rule_near_pinned_pinned(stiff):
+    """The point receptance at midspan near the rail's pinned-pinned resonance (peak at 907.5
+    Hz on 16 bays), h = 1e-4 s: the largest relative error of the discrete steady state against
+    the FE receptance over 890-925 Hz. The trapezoidal rule sees w at (2/h) tan(w h / 2) (2.7 %
+    too high at 900 Hz), which moves the sharp peak: measured 8.9 (890 %); the Radau step sees
+    it at lambda (+0.035 % in frequency, +0.24 % of critical damping at 900 Hz): 0.34. On
+    850-1000 Hz with 2.5 Hz spacing the same (8.9, 0.34); at 5e-5 s 1.43 and 0.064."""
+    p, system = stiff
+    h = 1e-4
+    x = p.sleeper_position(SLEEPER) + 0.325
+    N = rail_load_vector(system, x)
+    worst = {"trapezoidal": 0.0, "radau": 0.0}
+    for frequency in np.arange(890.0, 925.1, 2.5):
+        omega = 2 * np.pi * frequency
+        exact = _receptance_at(system, N, 1j * omega)
+        trapezoidal = _receptance_at(system, N, 2j / h * np.tan(omega * h / 2))
+        radau = N @ _radau_steady_state(system, N, omega, h)[0]
+        worst["trapezoidal"] = max(worst["trapezoidal"], abs(trapezoidal / exact - 1))
+        worst["radau"] = max(worst["radau"], abs(radau / exact - 1))
+    assert worst["radau"] < 0.45 and worst["trapezoidal"] > 4.0, worst
+    assert worst["trapezoidal"] > 10 * worst["radau"], worst
+
+
+def _radau_moving_load(system, x0, speed, forces, h, steps, read):
+    """Radau IIA steps of a moving load from the statics, as one real block system per step
+    for the stage accelerations W_i: with V_i = u' + h (A W)_i and U_i = u + h c_i u' +
+    h^2 (A^2 W)_i, M W_i + C V_i + K U_i = N(x(t + c_i h))^T F_i, F_i linear between the
+    step's end forces. Returns the values of the rows ``read`` (u) and of the end stage's
+    accelerations W_2 after each step."""
+    import scipy.sparse as sp
+
+    K, C, M = (A.tocsc() for A in (system.K, system.C, system.M))
+    A2 = RADAU_A @ RADAU_A
+    block = sp.bmat([[(i == j) * M + h * RADAU_A[i, j] * C + h * h * A2[i, j] * K
+                      for j in range(2)] for i in range(2)]).tocsc()
+    lu = sla.splu(block)
+    loads = RailLoads(system)
+    u = sla.splu(K).solve(loads.vectors(np.array([x0]))[0] * forces(0))
+    v = np.zeros_like(u)
+    out = []
+    for i in range(1, steps + 1):
+        rhs = []
+        for c in RADAU_C:
+            load = loads.vectors(np.array([x0 + speed * h * (i - 1 + c)]))[0]
+            force = (1 - c) * forces(i - 1) + c * forces(i)
+            rhs.append(load * force - C @ v - K @ (u + h * c * v))
+        W = lu.solve(np.concatenate(rhs)).reshape(2, -1)
+        u, v = u + h * v + h * h * (A2[1] @ W), v + h * (RADAU_A[1] @ W)
+        out.append(np.concatenate([read @ u, read @ W[1]]))
+    return np.array(out), u, v
+
+
+def test_radau_moving_load_equals_an_independent_radau_loop(stiff):
+    p, system = stiff
+    x0, speed, h, steps = 2.0, 200 / 3.6, 1e-4, 300
+
+    def forces(i):
+        return 85e3 + 5e3 * np.sin(0.05 * i)
+
+    track = DirectTrack(system, probes={"sleeper": [SLEEPER - 1], "rail": [5.0]},
+                        settings=DirectSettings(scheme="radau"))
+    state = track.static_state(np.array([x0]), np.array([forces(0)]), speed=speed)
+    got = []
+    for i in range(1, steps + 1):
+        state, out = track.step(state, np.array([x0 + speed * h * i]), np.array([forces(i)]), h)
+        got.append([out.probes[g][k][0] for k in ("z", "a") for g in ("sleeper", "rail")])
+    loads = RailLoads(system)
+    read = np.vstack([system.sleepers()[SLEEPER - 1].toarray(), loads.vectors(np.array([5.0]))])
+    expected, u, v = _radau_moving_load(system, x0, speed, forces, h, steps, read)
+    got = np.array(got)
+    # the same method in other arithmetic (one complex stage vs the real stage system)
+    error = np.abs(got - expected).max(axis=0) / np.abs(expected).max(axis=0)
+    assert np.all(error < 1e-10), error
+    np.testing.assert_allclose(state.u, u, rtol=0, atol=1e-10 * np.abs(u).max())
+    x_end = np.array([x0 + speed * h * steps])
+    N, dN = loads.vectors(x_end)[0], loads.vectors(x_end, 1)[0]
+    assert out.rail_vz[0] == pytest.approx(N @ v + speed * (dN @ u), rel=1e-9)
+    assert track.factorisations == 1
+
+
+def test_radau_converges_faster_than_the_trapezoidal_rule_on_a_moving_load(stiff):
+    """A constant 80 kN at 200 km/h for 0.012 s over sleeper 8 of the 16-bay stiff track,
+    against the trapezoidal rule at 5e-6 s (its own error there ~1e-7 of the peak on the
+    sleeper). Max error / peak of the sleeper displacement, measured: Radau 8.9e-6, 1.4e-6,
+    2.7e-7 at h = 2e-4, 1e-4, 5e-5 s (5.2-6.4-fold per halving: order 2.4-2.7, between 2 --
+    the Timoshenko load vector's slope jumps as the load crosses a rail node -- and the
+    method's 3), trapezoidal 9.0e-5, 2.4e-5, 6.1e-6 (order 2); rail under the load Radau 9.9e-5,
+    trapezoidal 3.3e-4 at 1e-4 s."""
+    p, system = stiff
+    speed, force, duration = 200 / 3.6, 8e4, 0.012
+    x0 = p.sleeper_position(SLEEPER) - speed * duration / 2
+
+    def run(scheme, h):
+        track = DirectTrack(system, {"sleeper": [SLEEPER - 1]}, DirectSettings(scheme=scheme))
+        state = track.static_state(np.array([x0]), np.array([force]), speed=speed)
+        values = []
+        for i in range(1, round(duration / h) + 1):
+            state, out = track.step(state, np.array([x0 + speed * h * i]), np.array([force]), h)
+            values.append((out.rail_z[0], out.probes["sleeper"]["z"][0]))
+        return np.array(values)
+
+    h_ref = 5e-6
+    reference = run("trapezoidal", h_ref)
+
+    def error(scheme, h):
+        every = round(h / h_ref)
+        same = reference[every - 1::every]
+        return np.abs(run(scheme, h) - same).max(axis=0) / np.abs(reference).max(axis=0)
+
+    radau = np.array([error("radau", h) for h in (2e-4, 1e-4, 5e-5)])
+    trapezoidal = error("trapezoidal", 1e-4)
+    ratios = radau[:-1, 1] / radau[1:, 1]
+    assert np.all(ratios > 4.5), radau
+    assert radau[1, 1] < 0.1 * trapezoidal[1] and radau[1, 0] < 0.5 * trapezoidal[0], \
+        (radau, trapezoidal)
+
+
 def _newmark_moving_load(system, x0, speed, force, h, steps, read):
     """The average-acceleration Newmark loop of railcosim.reference.unreduced written out:
     K_eff u+ = N(x+)^T F + M (4/h^2 u + 4/h u' + u'') + C (2/h u + u'), from the statics.
@@ -237,6 +437,46 @@ def test_hanging_sleeper_equals_the_reference_newmark_run(hanging):
     np.testing.assert_allclose(closure[closed], GAP + F[closed] / kc, rtol=1e-9)
 
 
+def test_radau_over_a_hanging_sleeper_keeps_complementarity_and_beats_the_trapezoidal_rule(
+        hanging):
+    """The Radau step with the supports' LCP on its closure compliance (support force linear
+    over the step, complementarity at the step end), 80 kN at 200 km/h over the hanging
+    sleeper, 0.034 s: against the reference's trapezoidal run at h = 2.5e-5 s, the rail over
+    the sleeper and the support force at h = 2e-4 s. Measured (max error / peak): Radau
+    5.3e-4, 3.0e-2; trapezoidal (the reference's run at 2e-4 s) 1.05e-3, 5.9e-2. Against a
+    2.5e-6 s reference the same (5.1e-4, 3.1e-2; 1.1e-3, 6.0e-2); halving h gives 2.1e-4,
+    8.0e-3 (Radau) and 5.0e-4, 1.6e-2 (trapezoidal): the contact's kinks keep both near
+    second order."""
+    p, system, kc = hanging
+    xk = p.sleeper_position(SLEEPER)
+    speed, force, x0, duration, h, h_ref = 200 / 3.6, 8e4, 3.9, 0.034, 2e-4, 2.5e-5
+    track = DirectTrack(system, probes={"rail": [xk]}, settings=DirectSettings(scheme="radau"))
+    state = track.static_state(np.array([x0]), np.array([force]))
+    z, F, closure = [], [], []
+    for i in range(1, round(duration / h) + 1):
+        state, out = track.step(state, np.array([x0 + speed * h * i]), np.array([force]), h)
+        z.append(out.probes["rail"]["z"][0])
+        F.append(state.support_force[0])
+        closure.append(out.probes["support"]["z"][0])
+    z, F, closure = np.array(z), np.array(F), np.array(closure)
+    closed = F > 0
+    assert F[0] == 0.0 and F.max() > 2e4
+    assert np.all(closure[~closed] <= GAP * (1 + 1e-9))
+    np.testing.assert_allclose(closure[closed], GAP + F[closed] / kc, rtol=1e-9)
+    fine_z, fine_F = moving_load_over_hanging_sleeper(system, x0, speed, force, h_ref,
+                                                      round(duration / h_ref), xk, GAP, 1.0 / kc)
+    every = round(h / h_ref)
+    fine_z, fine_F = fine_z[every - 1::every], fine_F[every - 1::every]
+    trap_z, trap_F = moving_load_over_hanging_sleeper(system, x0, speed, force, h, z.size, xk,
+                                                      GAP, 1.0 / kc)
+    errors = {name: (np.abs(got - fine).max() / np.abs(fine).max(),
+                     np.abs(trap - fine).max() / np.abs(fine).max())
+              for name, got, trap, fine in (("rail", z, trap_z, fine_z),
+                                            ("support", F, trap_F, fine_F))}
+    for radau, trapezoidal in errors.values():
+        assert radau < 0.6 * trapezoidal, errors
+
+
 def test_hanging_sleeper_statics_equal_the_reference_lcp(hanging):
     from railcosim.reference.unreduced import static_rail_deflection
 
@@ -260,11 +500,15 @@ def _run(track, x0, speed, forces, h, steps):
     return state
 
 
-@pytest.mark.parametrize("rho", [1.0, 0.8])
+SCHEMES = {"trapezoidal": DirectSettings(1.0, "trapezoidal"),
+           "alpha-0.8": DirectSettings(0.8, "trapezoidal"), "radau": DirectSettings(scheme="radau")}
+
+
+@pytest.mark.parametrize("scheme", list(SCHEMES))
 @pytest.mark.parametrize("case", ["stiff", "hanging"])
-def test_compliance_equals_finite_differences_of_the_step(stiff, hanging, rho, case):
+def test_compliance_equals_finite_differences_of_the_step(stiff, hanging, scheme, case):
     p, system = stiff if case == "stiff" else hanging[:2]
-    track = DirectTrack(system, settings=DirectSettings(dissipation=rho))
+    track = DirectTrack(system, settings=SCHEMES[scheme])
     x0 = np.array([4.0, 6.5]) if case == "stiff" else np.array([p.sleeper_position(SLEEPER) - 0.4,
                                                                6.9])
     speed = np.array([50.0, 50.0])
@@ -293,10 +537,13 @@ def test_compliance_equals_finite_differences_of_the_step(stiff, hanging, rho, c
     assert d_z[0, 0] > abs(d_z[0, 1]) and d_z[1, 1] > abs(d_z[1, 0])
 
 
-def test_states_are_frozen_and_repeated_passes_identical(stiff):
+@pytest.mark.parametrize("scheme", ["alpha-0.9", "radau"])
+def test_states_are_frozen_and_repeated_passes_identical(stiff, scheme):
     p, system = stiff
     probes = {"sleeper": [SLEEPER - 1], "rail": [5.0]}
-    track = DirectTrack(system, probes=probes, settings=DirectSettings(dissipation=0.9))
+    settings = DirectSettings(0.9, "trapezoidal") if scheme == "alpha-0.9" else \
+        DirectSettings(scheme="radau")
+    track = DirectTrack(system, probes=probes, settings=settings)
     x0, speed, h = np.array([3.0, 5.5]), np.array([40.0, 40.0]), 1e-4
     state = _run(track, x0, speed, lambda i: np.array([8e4, 9e4]), h, 5)
     assert state.frozen
@@ -330,8 +577,7 @@ def test_states_are_frozen_and_repeated_passes_identical(stiff):
     copy2.u[:] = 0.0
     assert not np.array_equal(state.u, copy2.u)
     # reuse off: everything recomputed, the same numbers to round-off
-    fresh = DirectTrack(system, probes=probes, settings=DirectSettings(dissipation=0.9),
-                        reuse=False)
+    fresh = DirectTrack(system, probes=probes, settings=settings, reuse=False)
     _, out4 = fresh.step(state, x_end, np.array([8.1e4, 9.2e4]), h)
     assert out4.probes_computed
     np.testing.assert_allclose(out4.rail_z, out1.rail_z, rtol=1e-12)
@@ -472,12 +718,15 @@ def test_coupled_to_a_bogie_by_its_compliance_equals_the_unreduced_reference(sti
     assert np.min(np.ptp(np.array(forces), axis=0)) > 5e3
 
 
-def test_halved_steps_reuse_their_factorisation_and_agree_with_reuse_off(stiff):
+@pytest.mark.parametrize("scheme", ["alpha-0.9", "radau"])
+def test_halved_steps_reuse_their_factorisation_and_agree_with_reuse_off(stiff, scheme):
     """A master that halves a step and returns: one factorisation per step size, kept; the
     caches keyed on h give the numbers of a track that recomputes everything."""
     p, system = stiff
-    kept = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]}, settings=DirectSettings(0.9))
-    fresh = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]}, settings=DirectSettings(0.9),
+    settings = DirectSettings(0.9, "trapezoidal") if scheme == "alpha-0.9" else \
+        DirectSettings(scheme="radau")
+    kept = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]}, settings=settings)
+    fresh = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]}, settings=settings,
                         reuse=False)
     sizes = [1e-4, 5e-5, 5e-5, 1e-4, 1e-4, 5e-5, 5e-5, 1e-4] * 3
     x, speed = np.array([4.0]), 55.0
