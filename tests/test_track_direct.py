@@ -329,6 +329,17 @@ def test_radau_moving_load_equals_an_independent_radau_loop(stiff):
     assert track.factorisations == 1
 
 
+def _moving_load_run(track, x0, speed, force, h, duration):
+    """(rail under the load, first sleeper probe) after each step of a constant moving load
+    from the statics."""
+    state = track.static_state(np.array([x0]), np.array([force]), speed=speed)
+    values = []
+    for i in range(1, round(duration / h) + 1):
+        state, out = track.step(state, np.array([x0 + speed * h * i]), np.array([force]), h)
+        values.append((out.rail_z[0], out.probes["sleeper"]["z"][0]))
+    return np.array(values)
+
+
 def test_radau_converges_faster_than_the_trapezoidal_rule_on_a_moving_load(stiff):
     """A constant 80 kN at 200 km/h for 0.012 s over sleeper 8 of the 16-bay stiff track,
     against the trapezoidal rule at 5e-6 s (its own error there ~1e-7 of the peak on the
@@ -343,12 +354,7 @@ def test_radau_converges_faster_than_the_trapezoidal_rule_on_a_moving_load(stiff
 
     def run(scheme, h):
         track = DirectTrack(system, {"sleeper": [SLEEPER - 1]}, DirectSettings(scheme=scheme))
-        state = track.static_state(np.array([x0]), np.array([force]), speed=speed)
-        values = []
-        for i in range(1, round(duration / h) + 1):
-            state, out = track.step(state, np.array([x0 + speed * h * i]), np.array([force]), h)
-            values.append((out.rail_z[0], out.probes["sleeper"]["z"][0]))
-        return np.array(values)
+        return _moving_load_run(track, x0, speed, force, h, duration)
 
     h_ref = 5e-6
     reference = run("trapezoidal", h_ref)
@@ -617,12 +623,7 @@ def test_moving_load_agrees_with_the_modal_model_and_converges_to_it(ci_track):
     x0 = params.sleeper_position(15) - speed * duration / 2
 
     def run(track, h):
-        state = track.static_state(np.array([x0]), np.array([force]), speed=speed)
-        values = []
-        for i in range(1, round(duration / h) + 1):
-            state, out = track.step(state, np.array([x0 + speed * h * i]), np.array([force]), h)
-            values.append((out.rail_z[0], out.probes["sleeper"]["z"][0]))
-        return np.array(values)
+        return _moving_load_run(track, x0, speed, force, h, duration)
 
     h_modal = 5e-5
     modal = run(MovingLoadTrack(model, probes), h_modal)
