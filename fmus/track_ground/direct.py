@@ -341,9 +341,8 @@ class _RadauOperator(_StepOperator):
         sigma = self.sigma
         effective = (track.K.astype(complex) + sigma * track.C + (sigma * sigma) * track.M)
         self.lu = factorise(effective.tocsc())
-        # the state's part of the right-hand side: - o K u + sigma o M u'
-        self.history = (sp.csr_matrix(-self.ones * track.K),
-                        sp.csr_matrix((sigma * self.ones) * track.M))
+        # the state's part of the right-hand side: - o K u + sigma o M u' (real products)
+        self.history = (-self.ones, sigma * self.ones)
         self.columns = OrderedDict()
         self.capacity = _MIN_COLUMNS
         self.solves = 0
@@ -352,11 +351,13 @@ class _RadauOperator(_StepOperator):
         self.support_compliance = np.zeros((0, 0))
         self.support_u = np.zeros((n, 0))
         self.support_v = np.zeros((n, 0))
+        self.support_a = np.zeros((n, 0))
         if track.gap_rows is not None:
             self.support_columns = self.solve(track.gap_rows.T.toarray())
             weighted = self.ramp_weight * self.support_columns
             self.support_u = self.to_u(weighted)
             self.support_v = self.to_v(weighted)
+            self.support_a = 2.0 * ((self.end_row * self.sigma * self.sigma) * weighted).real
             own = track.gap_rows @ self.support_u
             self.support_compliance = 0.5 * (own + own.T) + np.diag(track.inv_k)
 
@@ -407,11 +408,13 @@ class _RadauContacts:
 
 @dataclass(frozen=True)
 class _RadauFree:
-    """The free response of a state over one Radau step: the first eigen-stage e_1 with the
-    contact loads zero (the start's support forces included)."""
+    """The free response of a state over one Radau step: the end displacements, velocities
+    and accelerations with the contact loads zero (the start's support forces included)."""
 
     state: DirectState
-    e: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
 
 
 class DirectTrack:
@@ -650,12 +653,16 @@ class DirectTrack:
             if isinstance(found, _RadauFree) and found.state is state and state.frozen:
                 self._free.move_to_end(key)
                 return found
-        B_u, B_v = op.history
-        rhs = B_u @ state.u + B_v @ state.v
+        k_gain, m_gain = op.history
+        rhs = k_gain * (self.K @ state.u) + m_gain * (self.M @ state.v)
         if self.gap_rows is not None and state.support_force.size:
             # the start's support forces enter the first stage with 2/3 (linear over the step)
             rhs = rhs - (op.stage_weights[0] * 2.0 / 3.0) * (self.gap_rows.T @ state.support_force)
-        found = _RadauFree(state, _freeze(op.solve(rhs)))
+        e = op.solve(rhs)
+        d = op.sigma * e - op.ones * state.v
+        found = _RadauFree(state, _freeze(state.u + op.to_u(e)),
+                           _freeze(state.v + 2.0 * (op.end_row * d).real),
+                           _freeze(2.0 * ((op.end_row * op.sigma) * d).real))
         if self.reuse and state.frozen:
             self._free[key] = found
             if len(self._free) > _FREE_CACHE_SIZE:
@@ -675,19 +682,22 @@ class DirectTrack:
         w1, w2 = op.stage_weights
         mid_force = (2.0 / 3.0) * state.force + (1.0 / 3.0) * force_end
         load = w1 * (contacts.spread_mid @ mid_force) + w2 * (contacts.spread_end @ force_end)
-        e = free.e + contacts.solved @ load
+        # the loads' part of the end values: y = P_21 e_load, u = 2 Re(y), u' = 2 Re(sigma y),
+        # u'' = 2 Re(sigma^2 y)
+        y = contacts.solved @ (op.end_row * load)
+        sy = op.sigma * y
+        u = free.u + 2.0 * y.real
+        v = free.v + 2.0 * sy.real
+        a = free.a + 2.0 * (op.sigma * sy).real
         support = np.zeros(0)
         if self.gap_rows is not None:
-            trial = self.gap_rows @ (state.u + op.to_u(e))
-            support = solve_lcp(op.support_compliance, self.gap - trial)
-            e = e - op.support_columns @ (op.ramp_weight * support)
+            support = solve_lcp(op.support_compliance, self.gap - self.gap_rows @ u)
+            u = u - op.support_u @ support
+            v = v - op.support_v @ support
+            a = a - op.support_a @ support
             self._active[(contacts.rows.x.tobytes(), h)] = _freeze(support > 0)
             while len(self._active) > _CONTACT_CACHE_SIZE:
                 self._active.pop(next(iter(self._active)))
-        d = op.sigma * e - op.ones * state.v
-        u = state.u + op.to_u(e)
-        v = state.v + 2.0 * (op.end_row * d).real
-        a = 2.0 * ((op.end_row * op.sigma) * d).real
         new = DirectState(u=u, v=v, a=a, x=contacts.rows.x, force=force_end.copy(),
                           speed=(x_end - state.x) / h, previous_step=h,
                           support_force=support).freeze()
