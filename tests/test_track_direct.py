@@ -107,7 +107,7 @@ def test_trapezoidal_steady_state_is_the_receptance_at_the_warped_frequency(stif
     s = 1j * warped
     K, C, M = (A.tocsc() for A in (system.K, system.C, system.M))
     U = sla.spsolve((K + s * C + s * s * M).tocsc(), load.astype(complex))
-    track = DirectTrack(system, settings=DirectSettings(dissipation=1.0))
+    track = DirectTrack(system, settings=DirectSettings(dissipation=1.0, scheme="trapezoidal"))
     state = DirectState(u=U.real.copy(), v=(s * U).real, a=(s * s * U).real, x=np.array([x]),
                         force=np.array([amplitude]), speed=np.zeros(1)).freeze()
     z, vz = [], []
@@ -161,7 +161,7 @@ def test_generalised_alpha_steady_state_equals_its_closed_form(stiff, rho):
 
     h = 2e-4
     U, V, A, z = steady_state(h)
-    track = DirectTrack(system, settings=DirectSettings(dissipation=rho))
+    track = DirectTrack(system, settings=DirectSettings(dissipation=rho, scheme="trapezoidal"))
     state = DirectState(u=U.real.copy(), v=V.real.copy(), a=A.real.copy(), x=np.array([x]),
                         force=np.array([amplitude]), speed=np.zeros(1)).freeze()
     got = []
@@ -397,7 +397,8 @@ def test_moving_load_equals_an_independent_newmark_loop(stiff):
     p, system = stiff
     x0, speed, force, h, steps = 2.0, 200 / 3.6, 85e3, 1e-4, 300  # 1.67 m of travel
     probes = {"sleeper": [SLEEPER - 1], "rail": [5.0]}
-    track = DirectTrack(system, probes=probes, settings=DirectSettings(dissipation=1.0))
+    track = DirectTrack(system, probes=probes,
+                        settings=DirectSettings(dissipation=1.0, scheme="trapezoidal"))
     state = track.static_state(np.array([x0]), np.array([force]), speed=speed)
     got = []
     for i in range(1, steps + 1):
@@ -423,7 +424,7 @@ def test_hanging_sleeper_equals_the_reference_newmark_run(hanging):
     p, system, kc = hanging
     xk = p.sleeper_position(SLEEPER)
     speed, force, h, x0, steps = 200 / 3.6, 8e4, 2e-4, 3.9, 170
-    track = DirectTrack(system, probes={"rail": [xk]}, settings=DirectSettings(1.0))
+    track = DirectTrack(system, probes={"rail": [xk]}, settings=DirectSettings(1.0, "trapezoidal"))
     state = track.static_state(np.array([x0]), np.array([force]))
     z, F, closure = [], [], []
     for i in range(1, steps + 1):
@@ -611,10 +612,11 @@ def test_moving_load_agrees_with_the_modal_model_and_converges_to_it(ci_track):
     """A constant 80 kN load at 200 km/h over 0.05 s (2.8 m, centred on sleeper 15) on the
     30-bay CI stiff track: the direct integration of the FE model against the modal model
     (MovingLoadTrack, default modal settings, stepped at 5e-5 s: its own step error is 3e-5
-    of the peak against 1e-5 s). Measured (max difference over the run / peak): rail
-    deflection under the load 9.9e-4, 5.4e-4, 3.6e-4 at h = 4e-4, 2e-4, 1e-4 s (3.6e-4 at
-    5e-5 s: the modal model's own reduction error), sleeper displacement 2.8e-4, 7.7e-5,
-    5.2e-5. Asserted: within 6e-4 and 1.5e-4 at 1e-4 s, and falling as h falls."""
+    of the peak against 1e-5 s), with the default scheme (radau). Measured (max difference
+    over the run / peak): rail deflection under the load 4.4e-4, 3.2e-4, 2.5e-4 at h = 4e-4,
+    2e-4, 1e-4 s, sleeper displacement 6.6e-5, 5.0e-5, 4.7e-5 (the modal model's own reduction
+    error is the floor); the trapezoidal rule: rail 9.9e-4, 5.4e-4, 3.6e-4, sleeper 2.8e-4,
+    7.7e-5, 5.2e-5. Asserted: within 6e-4 and 1.5e-4 at 1e-4 s, and falling as h falls."""
     from railcosim_fmus.track_ground.dynamics import MovingLoadTrack
 
     _, params, system, model = ci_track("stiff")
@@ -638,10 +640,13 @@ def test_moving_load_agrees_with_the_modal_model_and_converges_to_it(ci_track):
     assert rail[0] > rail[1] > rail[2] and sleeper[0] > sleeper[1] > sleeper[2], errors
 
 
-def test_evicted_unit_columns_are_solved_again_with_the_same_numbers(stiff, monkeypatch):
-    """Two wheels run 1.1 m (7 rail elements each) with room for 16 unit columns only: the
-    kept columns stay within that bound and the run equals one that recomputes everything
-    (reuse off) to round-off."""
+@pytest.mark.parametrize(("scheme", "room"), [("trapezoidal", 16), ("radau", 20)])
+def test_evicted_unit_columns_are_solved_again_with_the_same_numbers(stiff, monkeypatch, scheme,
+                                                                      room):
+    """Two wheels run 1.1 m (7 rail elements each) with room for twice one step's columns only
+    (trapezoidal: 2 x 8 rail dofs; radau: 2 x 10, a wheel's first-stage position x(t + h/3)
+    may lie in the element before its end's): the kept columns stay within that bound and the
+    run equals one that recomputes everything (reuse off) to round-off."""
     import railcosim_fmus.track_ground.direct as direct
 
     monkeypatch.setattr(direct, "_MIN_COLUMNS", 4)
@@ -651,11 +656,13 @@ def test_evicted_unit_columns_are_solved_again_with_the_same_numbers(stiff, monk
     def forces(i):
         return np.array([8e4 + 5e3 * np.sin(0.05 * i), 9e4])
 
-    kept = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]})
-    fresh = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]}, reuse=False)
+    settings = DirectSettings(scheme=scheme)
+    kept = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]}, settings=settings)
+    fresh = DirectTrack(system, probes={"sleeper": [SLEEPER - 1]}, settings=settings,
+                        reuse=False)
     a, b = _run(kept, x0, speed, forces, h, 200), _run(fresh, x0, speed, forces, h, 200)
     (operator,) = kept._operators.values()
-    assert operator.capacity == 16 and len(operator.columns) <= 16
+    assert operator.capacity == room and len(operator.columns) <= room
     np.testing.assert_allclose(a.u, b.u, rtol=0, atol=1e-12 * np.abs(b.u).max())
     np.testing.assert_allclose(a.a, b.a, rtol=0, atol=1e-9 * np.abs(b.a).max())
 
@@ -685,7 +692,7 @@ def test_coupled_to_a_bogie_by_its_compliance_equals_the_unreduced_reference(sti
                          probes=ProbePoints(SLEEPER, 5.0, 5.0))
     solver = UnreducedSolver(case, system, UnreducedSettings(step=h))
     reference = solver.initial_state()
-    track = DirectTrack(system, settings=DirectSettings(dissipation=1.0))
+    track = DirectTrack(system, settings=DirectSettings(dissipation=1.0, scheme="trapezoidal"))
     state = track.static_state(case.wheel_positions(0.0), reference.force, speed=case.speed)
     q, qv, qa, force = reference.q, reference.qv, reference.qa, reference.force
     vm, law = solver.vehicle, case.vehicle.contact_law

@@ -119,7 +119,11 @@ class DirectSettings:
         scheme: the time integrator: 'trapezoidal' (the generalised-alpha family above,
             second order) or 'radau' (the 2-stage Radau IIA method, Hairer & Wanner, Solving
             Ordinary Differential Equations II, 1996, Sect. IV.5: third order, L-stable,
-            stiffly accurate; one complex factorisation per step size).
+            stiffly accurate; one complex factorisation per step size). Default 'radau':
+            at h = 1e-4 s on the 30-bay stiff track its steady-state receptance near the
+            rail's pinned-pinned resonance (400-1000 Hz) is about 10 times more accurate and a
+            moving load's sleeper displacement 17 times, for 1.6-1.7 times the cost of a
+            step (docs/track_direct.md, "Radau IIA").
     """
 
     dissipation: float = param(
@@ -130,11 +134,14 @@ class DirectSettings:
                "acceleration error of a moving load at 1e-4 s (docs/track_direct.md)")
 
     scheme: str = param(
-        "trapezoidal", unit=None,
+        "radau", unit=None,
         doc="Time integrator of the track: 'trapezoidal' (generalised alpha, second order, "
             "damped by direct.dissipation) or 'radau' (2-stage Radau IIA, third order, "
             "L-stable)",
-        source="Chung & Hulbert 1993; Hairer & Wanner 1996, Sect. IV.5",
+        source="Chung & Hulbert 1993; Hairer & Wanner 1996, Sect. IV.5; radau: at 1e-4 s "
+               "the receptance near the pinned-pinned resonance 10x and a moving load's sleeper "
+               "displacement 17x more accurate for 1.6-1.7x the cost per step "
+               "(docs/track_direct.md)",
         choices=SCHEMES)
 
     def __post_init__(self) -> None:
@@ -619,7 +626,8 @@ class DirectTrack:
 
     def _radau_contacts(self, x_mid: np.ndarray, x_end: np.ndarray,
                         op: _StepOperator) -> _RadauContacts:
-        mid, rows = self._located(x_mid), self._located(x_end)
+        rows = self._located(x_end)  # first: an end off the track is named by its own x
+        mid = self._located(x_mid)
         columns = np.union1d(mid.columns, rows.columns)
         spreads = []
         for located in (mid, rows):
