@@ -7,8 +7,9 @@ no eigen-solve at all. The finite-element model of ``assembly`` (or any smaller
     M u'' + C u' + K u = f(t),   f = sum_i N(x_i)^T F_i - r^T S     (paper Eqs. 8 and 16)
 
 (S: forces of the hanging sleepers' unilateral supports, ``supports``, r their closure rows),
-by the generalised-alpha method (Chung & Hulbert 1993, J. Appl. Mech. 60:371-375) with the
-spectral radius at infinite frequency rho (``DirectSettings.dissipation``):
+by the 2-stage Radau IIA method (the default; see the end of this text) or (scheme
+'trapezoidal') by the generalised-alpha method (Chung & Hulbert 1993, J. Appl. Mech.
+60:371-375) with the spectral radius at infinite frequency rho (``DirectSettings.dissipation``):
 
     alpha_m = (2 rho - 1) / (rho + 1),  alpha_f = rho / (rho + 1),
     gamma = 1/2 - alpha_m + alpha_f,    beta = (1 - alpha_m + alpha_f)^2 / 4,
@@ -52,6 +53,21 @@ generalised-alpha method the alpha_f-weighted one).
 Hanging sleepers: their supports' linear complementarity condition (``supports.solve_lcp``)
 is solved at the end of each step on the closures' step compliance r K_eff^-1 r^T (statics:
 r K^-1 r^T), with the closure of the trial step (supports open) on the right.
+
+The scheme 'radau' (``DirectSettings.scheme``, the default) is the 2-stage Radau IIA method
+(Hairer & Wanner 1996, Sect. IV.5; third order, L-stable, stiffly accurate) on the same
+equations: the stage equations decouple in the eigen-coordinates of A^-1 into one complex
+system Z e = g with Z = K + sigma C + sigma^2 M, sigma = (2 + i sqrt 2) / h, and its conjugate
+(``_RadauOperator``). Z is factorised once per step size and solved once per step for the
+state's free response; the contact loads enter the first stage (t + h/3) at x(t + h/3) with
+the force 2/3 F + 1/3 F+ and the second (the end) at x+ with F+, so the end state is again
+affine in F+, with the complex unit columns Z^-1 e_j of the rail dofs under both stage
+positions. A support force is linear over the step in the same way, its complementarity
+solved at the end on the Radau step's closure compliance. The bilinear transform of the
+trapezoidal rule moves a frequency f to (1 / (pi h)) tan(pi f h) (+2.7 % at 900 Hz and
+h = 1e-4 s), which the sharp pinned-pinned resonance of the rail turns into a receptance
+error of several hundred per cent; the Radau step moves it by 0.035 % and damps it by 0.24 %
+of critical (docs/track_direct.md).
 
 Pure numpy/scipy; no FMI.
 """
@@ -833,7 +849,9 @@ class DirectTrack:
         m/(s N)), of the step of length h that ended with the contacts at ``x`` (m), moving
         at ``speed`` (m/s) over it: N K_eff^-1 N^T and gamma / (beta h) N K_eff^-1 N^T +
         v_i N'_i K_eff^-1 N^T. ``hp`` (the step before) does not enter (a one-step method);
-        it is accepted for the interface of ``compliance.StepCompliance.matrices``. With
+        it is accepted for the interface of ``compliance.StepCompliance.matrices``. Scheme
+        'radau': the derivatives of the Radau step's end values, the first stage's positions
+        taken as x - 2/3 h speed. With
         hanging sleepers: the compliance with the supports as they are (open, or closed with
         their contact compliance) at the end of the last step to ``x`` with h, if it was
         taken; else with open supports."""
