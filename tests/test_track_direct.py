@@ -303,7 +303,7 @@ def _radau_moving_load(system, x0, speed, forces, h, steps, read):
 
 def test_radau_moving_load_equals_an_independent_radau_loop(stiff):
     p, system = stiff
-    x0, speed, h, steps = 2.0, 200 / 3.6, 1e-4, 300
+    x0, speed, h, steps = 2.0, 200 / 3.6, 1e-4, 200  # 1.1 m: 7 rail elements
 
     def forces(i):
         return 85e3 + 5e3 * np.sin(0.05 * i)
