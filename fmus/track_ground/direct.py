@@ -349,8 +349,8 @@ class _RadauOperator(_StepOperator):
     ``support_columns`` = Z^-1 r^T (complex); a support force S linear over the step (S_0 at
     its start, S at its end: stage loads (2/3 S_0 + 1/3 S, S)) moves the end closures by
     -W S with the real symmetric ``support_compliance`` W = r R_u + D (R_u = 2 Re(P_21 w
-    Z^-1 r^T), w = P^-1_11 / 3 + P^-1_12), positive definite (the step's response of a
-    mode to a load ramp is positive for every h omega)."""
+    Z^-1 r^T), w = P^-1_11 / 3 + P^-1_12), positive definite for a modally damped model (the
+    step's response of an undamped mode to a load ramp is positive for every h omega)."""
 
     dtype = complex
 
