@@ -72,7 +72,19 @@ class SegmentSettings:
             "enters the basis, separated by spaces or commas (empty: none)",
         source="measured: docs/track_segments.md")
 
+    shift_tolerance: float = param(1e-4, unit="1",
+                                   doc="Relative M-norm below which a segment's shifted "
+                                       "responses are dropped",
+                                   source="measured: docs/track_segments.md")
+
+    window_bays: int = param(4, unit=None,
+                             doc="Bays of soil on each side of a segment in the local "
+                                 "solves that give its shifted responses",
+                             source="measured: docs/track_segments.md")
+
     def __post_init__(self) -> None:
+        _check("segments", "window_bays", self.window_bays, integer=True, minimum=0)
+        _check("segments", "shift_tolerance", self.shift_tolerance, positive=True, lt=1.0)
         _check("segments", "segment_bays", self.segment_bays, integer=True, minimum=1)
         _check("segments", "cutoff", self.cutoff, positive=True)
         try:
@@ -129,30 +141,47 @@ class _Interior:
     basis: np.ndarray
 
 
-def _reduce_interior(K: sp.csr_matrix, M: sp.csr_matrix, C: sp.csr_matrix, inner: np.ndarray,
-                     bnd: np.ndarray, surface: np.ndarray, settings: SegmentSettings
-                     ) -> _Interior:
+def _reduce_interior(K: sp.csr_matrix, M: sp.csr_matrix, inner: np.ndarray, bnd: np.ndarray,
+                     settings: SegmentSettings) -> _Interior:
+    """Constraint modes and fixed-interface modes below the cut-off of one segment."""
     Kii = K[inner][:, inner].tocsc()
     Mii = M[inner][:, inner].tocsc()
-    Kib = K[inner][:, bnd].toarray()
-    lu = sla.splu(Kii)
-    psi = -lu.solve(Kib)
+    psi = -sla.splu(Kii).solve(K[inner][:, bnd].toarray())
     _, phi = eigsh_below(Kii, Mii, 2 * math.pi * settings.cutoff)
-    basis = phi
-    if settings.shifts and surface.size:
-        Cii = C[inner][:, inner].tocsc()
-        Mib = M[inner][:, bnd].toarray()
-        Cib = C[inner][:, bnd].toarray()
-        vectors = []
-        for r in settings.shifts:
-            w = 2 * math.pi * r * settings.cutoff
-            Z = (Kii + 1j * w * Cii - w * w * Mii).tocsc()
-            rhs = -(Kib + 1j * w * Cib - w * w * Mib)[:, surface]
-            d = sla.splu(Z).solve(rhs) - psi[:, surface]
-            vectors += [d.real, d.imag]
-        extra = _m_orthonormal(np.hstack(vectors), Mii, basis, 1e-10)
-        basis = np.hstack([basis, extra])
-    return _Interior(psi=psi, basis=basis)
+    return _Interior(psi=psi, basis=phi)
+
+
+def _window_responses(K: sp.csr_matrix, M: sp.csr_matrix, C: sp.csr_matrix,
+                      window: np.ndarray, track: np.ndarray, frequencies: list[float]
+                      ) -> list[np.ndarray]:
+    """Response of the soil in ``window`` (free dofs; the soil outside held fixed) to the
+    track's loads on it, one column per track dof that loads it (the ballast rod bottoms),
+    real and imaginary parts at each frequency: Z(f) u = -K_wt e, Z = K + i w C - w^2 M on the
+    window. Rows: the window's dofs."""
+    Kwt = K[window][:, track]
+    loaded = np.flatnonzero(np.asarray(abs(Kwt).sum(axis=0)).ravel() > 0)
+    load = -Kwt[:, loaded].toarray().astype(complex)
+    Kww, Cww, Mww = (A[window][:, window] for A in (K, C, M))
+    out = []
+    for f in frequencies:
+        w = 2 * math.pi * f
+        u = sla.splu((Kww + 1j * w * Cww - w * w * Mww).tocsc()).solve(load)
+        out += [u.real, u.imag]
+    return out
+
+
+def _project_segment(A: sp.csr_matrix, inner: np.ndarray, bnd: np.ndarray,
+                     bnd_reduced: np.ndarray, W: np.ndarray, targets: np.ndarray,
+                     out: list) -> None:
+    """Append one segment's terms of V^T A V as dense blocks (rows, cols, values): with
+    V = S_kept + S_inner W Q, the couplings A_bi W (and their transpose) and W^T A_ii W, in
+    dense products (the interior couples with the kept dofs only through ``bnd``)."""
+    Aii = A[inner][:, inner]
+    Abi_W = A[bnd][:, inner] @ W  # (n_bnd, m)
+    Wt_Aib = (A[inner][:, bnd].T @ W).T  # (m, n_bnd): W^T A_ib
+    out.append((bnd_reduced, targets, Abi_W))
+    out.append((targets, bnd_reduced, Wt_Aib))
+    out.append((targets, targets, W.T @ (Aii @ W)))
 
 
 def _key(*mats: sp.csr_matrix) -> bytes:
@@ -207,6 +236,10 @@ def segment_reduction(system: TrackSystem, settings: SegmentSettings | None = No
     cols: list[np.ndarray] = [np.arange(kept.size)]
     vals: list[np.ndarray] = [np.ones(kept.size)]
     reductions: dict[bytes, _Interior] = {}
+    blocks: tuple[list, list, list] = ([], [], [])
+    enriched: dict[bytes, np.ndarray] = {}
+    responses: dict[bytes, list[np.ndarray]] = {}
+    frequencies = [r * settings.cutoff for r in settings.shifts]
     modes = np.zeros(n_seg, dtype=int)
     offset = kept.size
     for s in range(n_seg):
@@ -217,30 +250,68 @@ def segment_reduction(system: TrackSystem, settings: SegmentSettings | None = No
         bnd = bnd[keep[bnd]]
         # the track's dofs touch only kept soil dofs: a segment's interior couples with
         # kept dofs (its cut lines, the surface) and nothing of another segment
-        surface = np.flatnonzero(touched[bnd])
-        blocks = [A[inner][:, idx] for A in (K, M, C) for idx in (inner, bnd)]
-        key = _key(*blocks) + surface.tobytes()
+        key = _key(*(A[inner][:, idx] for A in (K, M) for idx in (inner, bnd)))
         red = reductions.get(key)
         if red is None:
-            red = _reduce_interior(K, M, C, inner, bnd, surface, settings)
+            red = _reduce_interior(K, M, inner, bnd, settings)
             reductions[key] = red
-        q = red.basis.shape[1]
+        basis = red.basis
+        if frequencies:
+            # the soil of this segment and window_bays on each side, fixed beyond; 0: all
+            if settings.window_bays == 0:
+                window = np.flatnonzero(soil)
+                wkey = b"all"
+            else:
+                b0 = s * settings.segment_bays
+                b1 = min(bays, b0 + settings.segment_bays)
+                lo = max(0, b0 - settings.window_bays) * per_bay
+                hi = min(bays, b1 + settings.window_bays) * per_bay
+                inside = soil & (col >= lo) & (col <= hi)
+                inside &= ~((col == lo) & (lo > 0)) & ~((col == hi) & (hi < nx))
+                window = np.flatnonzero(inside)
+                wkey = _key(*(A[window][:, window] for A in (K, M, C)), K[window][:, track])
+            where = np.full(n, -1, dtype=int)
+            where[window] = np.arange(window.size)
+            us = responses.get(wkey)
+            if us is None:
+                us = _window_responses(K, M, C, window, track, frequencies)
+                responses[wkey] = us
+            ekey = key + wkey + where[inner].tobytes() + where[bnd].tobytes()
+            extra = enriched.get(ekey) if settings.window_bays else None
+            if extra is None:
+                # the part of the shifted responses that the constraint modes do not give
+                d = np.hstack([u[where[inner]] - red.psi @ np.where(
+                    where[bnd, None] >= 0, u[np.maximum(where[bnd], 0)], 0.0) for u in us])
+                extra = _m_orthonormal(d, M[inner][:, inner], basis,
+                                       settings.shift_tolerance**2)
+                enriched[ekey] = extra
+            basis = np.hstack([basis, extra])
+        q = basis.shape[1]
         modes[s] = q
-        nb = bnd.size
-        rows.append(np.repeat(inner, nb + q))
-        cols.append(np.tile(np.concatenate([position[bnd], offset + np.arange(q)]),
-                            inner.size))
-        vals.append(np.hstack([red.psi, red.basis]).ravel())
+        W = np.hstack([red.psi, basis])
+        targets = np.concatenate([position[bnd], offset + np.arange(q)])
+        rows.append(np.repeat(inner, W.shape[1]))
+        cols.append(np.tile(targets, inner.size))
+        vals.append(W.ravel())
+        for A, out_blocks in zip((M, C, K), blocks, strict=True):
+            _project_segment(A, inner, bnd, position[bnd], W, targets, out_blocks)
         offset += q
     V = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                       shape=(n, offset))
-    Vt = V.T.tocsr()
     reduced = []
-    for A in (M, C, K):
-        Ar = (Vt @ (A @ V)).tocsr()
-        Ar = (0.5 * (Ar + Ar.T)).tocsr()
+    for A, out_blocks in zip((M, C, K), blocks, strict=True):
+        # the kept dofs' own block, then each segment's terms (interiors of two segments
+        # never couple: the cut lines between them are kept)
+        Akk = A[kept][:, kept].tocoo()
+        r_, c_, v_ = [Akk.row], [Akk.col], [Akk.data]
+        for br, bc, bv in out_blocks:
+            r_.append(np.repeat(br, bc.size))
+            c_.append(np.tile(bc, br.size))
+            v_.append(bv.ravel())
+        Ar = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))),
+                           shape=(offset, offset))
         Ar.sum_duplicates()
-        reduced.append(Ar)
+        reduced.append((0.5 * (Ar + Ar.T)).tocsr())
     free_index = np.full(system.free_index.size, -1, dtype=int)
     ok = system.free_index >= 0
     free_index[ok] = position[system.free_index[ok]]
