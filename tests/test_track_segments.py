@@ -8,6 +8,8 @@ sparse LU per frequency for both load points).
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -19,6 +21,9 @@ from railcosim_fmus.track_ground.segments import (
     reduce_segments,
     segment_reduction,
 )
+
+#: worst receptance error of ``test_soft_fine_mesh_receptance_per_band``: measured 1.44 % (40-80 Hz)
+SOFT16_WORST = 0.0175
 
 
 def _track(ground: str, bays: int, fine: bool = False) -> TrackParameters:
@@ -87,11 +92,108 @@ def test_bad_settings_are_refused_by_name(field, value):
         SegmentSettings(**{field: value})
 
 
-def test_stiff_receptance_matches_full_model(stiff16):
+BANDS = ((5.0, 40.0), (40.0, 80.0), (80.0, 400.0), (400.0, 1000.0))
+
+
+def _band_errors(p, system, reduced, frequencies, middle):
+    """Worst relative error per band of three rail receptances of ``reduced`` against
+    ``system``: point receptances above sleeper ``middle`` and at the next midspan, and the
+    transfer from the first to the midspan two bays on (against the geometric mean of the two
+    point receptances, its natural scale: transfer receptances have deep minima). One sparse
+    LU per frequency and system serves both load points."""
+    a = p.sleeper_position(middle)
+    b = a + 0.5 * p.sleeper.spacing
+    c = p.sleeper_position(middle + 2) + 0.5 * p.sleeper.spacing
+
+    def receptances(s):
+        loads = np.column_stack([rail_load_vector(s, x) for x in (a, b)]).astype(complex)
+        reads = np.column_stack([rail_load_vector(s, x) for x in (a, b, c)])
+        K, C, M = (A.tocsc() for A in (s.K, s.C, s.M))
+        out = []
+        for f in frequencies:
+            w = 2 * np.pi * f
+            H = reads.T @ sla.splu(sp.csc_matrix(K + 1j * w * C - w * w * M)).solve(loads)
+            out.append((H[0, 0], H[1, 1], H[2, 0]))
+        return np.array(out)
+
+    hf, hr = receptances(system), receptances(reduced)
+    scale = np.abs(hf)
+    scale[:, 2] = np.sqrt(np.abs(hf[:, 0] * hf[:, 1]))
+    err = (np.abs(hr - hf) / scale).max(axis=1)
+    return [err[(frequencies >= lo) & (frequencies <= hi)].max() for lo, hi in BANDS]
+
+
+def test_receptance_above_sleeper_agrees_with_unreduced_receptance(stiff16):
+    """The reduced system goes through ``receptance.unreduced_receptance`` unchanged."""
     p, system, red = stiff16
     f = np.array([10.0, 60.0, 150.0, 300.0, 700.0])
     x = p.sleeper_position(8)
     hf = unreduced_receptance(system, f, x, x)
     hr = unreduced_receptance(red.system, f, x, x)
-    assert (np.abs(hr - hf) / np.abs(hf)).max() < 0.01
+    assert (np.abs(hr - hf) / np.abs(hf)).max() < 1e-3
     assert sp.issparse(red.system.K)
+
+
+def test_stiff_30_bays_receptance_per_band():
+    """Default settings, 30-bay paper track on stiff ground: measured worst errors on 150
+    frequencies 0.0003 / 0.0002 / 0.001 / 0.00003 % per band (docs/track_segments.md); here
+    on 24 frequencies, asserted at 0.05 %, far inside the issue's 1 % (1.5 % in 80-400 Hz)."""
+    p = _track("stiff", 30)
+    system = assemble(p)
+    reduced = reduce_segments(system, SegmentSettings())
+    f = np.concatenate([np.linspace(5, 40, 6), np.linspace(44, 80, 5),
+                        np.linspace(90, 400, 8), np.linspace(450, 1000, 5)])
+    errors = _band_errors(p, system, reduced, f, 15)
+    assert max(errors) < 5e-4, errors
+
+
+@pytest.mark.slow
+def test_soft_fine_mesh_receptance_per_band():
+    """Default settings, soft ground with the soil mesh of 6 elements per shear wavelength at
+    80 Hz, 16 bays (the 30-bay track is measured in docs/track_segments.md: 0.18 / 0.22 /
+    1.23 / 0.02 % per band on 150 frequencies). Here 12 frequencies, asserted at the measured
+    worst of this grid with a margin, and inside the issue's 3 % in every band."""
+    p = _track("soft", 16, fine=True)
+    system = assemble(p)
+    red = segment_reduction(system, SegmentSettings())
+    f = np.array([8.0, 23.0, 37.0, 47.0, 62.0, 77.0, 110.0, 190.0, 290.0, 390.0, 560.0, 900.0])
+    errors = _band_errors(p, system, red.system, f, 7)
+    print("soft 16 bays, worst error per band:", [f"{100 * e:.3f} %" for e in errors])
+    assert max(errors) < SOFT16_WORST, errors
+    # far fewer dofs than the fine mesh (1,706 of 12,366)
+    assert red.system.n_dofs < 0.15 * system.n_dofs
+
+
+def test_hanging_sleeper_gap_operator_reads_the_same_closure():
+    """A hanging sleeper's closure d = w_sleeper - w_ballast_top (supports.support_gap_operator)
+    reads the same static field on the reduced system."""
+    from railcosim_fmus.track_ground.sections import HangingSleeper, TrackSections
+    from railcosim_fmus.track_ground.supports import support_gap_operator
+
+    p = replace(_track("stiff", 10), sections=TrackSections(
+        hanging_sleepers=(HangingSleeper(sleeper=5, gap=1e-3, residual_stiffness=5e6),)))
+    system = assemble(p)
+    red = segment_reduction(system, SegmentSettings(segment_bays=3))
+    f_full = _rail_loads(system, p, (5,))
+    f_red = _rail_loads(red.system, p, (5,))
+    u_full = sla.splu(system.K.tocsc()).solve(f_full)
+    u_red = sla.splu(red.system.K.tocsc()).solve(f_red)
+    g_full = support_gap_operator(system) @ u_full
+    g_red = support_gap_operator(red.system) @ u_red
+    assert abs(g_full).max() > 0
+    np.testing.assert_allclose(g_red, g_full, rtol=1e-9)
+
+
+def test_segments_share_reductions_and_scale_with_length():
+    """Identical segments (a uniform track: the end columns' dashpot dofs are kept like a cut
+    line) share one interior reduction, and the reduced size is affine in the bays: every 9
+    bays add the same dofs (no shifts: the vectors per segment do not depend on the
+    length)."""
+    settings = SegmentSettings(segment_bays=3, cutoff=300.0, shifts=())
+    sizes = []
+    for bays in (9, 18, 27):
+        red = segment_reduction(assemble(_track("stiff", bays)), settings)
+        assert red.distinct == 1
+        assert red.segments == bays // 3
+        sizes.append(red.system.n_dofs)
+    assert sizes[2] - sizes[1] == sizes[1] - sizes[0] > 0

@@ -50,37 +50,59 @@ __all__ = ["SegmentSettings", "SegmentReduction", "reduce_segments", "segment_re
 class SegmentSettings:
     """Settings of the segmented Craig-Bampton reduction of the soil.
 
+    Defaults measured on the paper's 30-bay track against the unreduced model (rail
+    receptances above a sleeper, at midspan and a transfer, 150 frequencies in 5 Hz-1 kHz;
+    docs/track_segments.md): stiff ground (default mesh) within 0.001 %, soft ground with
+    the fine mesh (6 elements per shear wavelength at 80 Hz) within 1.3 % in every band.
+
     Attributes:
-        segment_bays: sleeper bays per soil segment. The soil dofs on the vertical lines
+        segment_bays: sleeper bays per soil segment; the soil dofs on the vertical lines
             between segments stay physical; the last segment takes the remaining bays.
+            4: on the soft fine mesh 8 bays need 35 % more vectors per bay for 3x the error
+            in 80-400 Hz, 2 bays double the physical cut-line dofs.
         cutoff: Hz, fixed-interface modes of each segment's interior below this frequency
-            are kept.
-        shifts: multiples of ``cutoff`` at which the interior's dynamic response to unit
-            motions of the soil surface (real and imaginary parts) enters the basis. Empty:
-            none.
+            are kept; also the unit of ``shifts``. 50 Hz: the shifted responses carry the
+            band above it (plain modes to 200 Hz still err by 25 % in 80-400 Hz on soft
+            ground).
+        shifts: multiples of ``cutoff`` at which the soil's exact response to the track's
+            loads (one per ballast rod, real and imaginary parts, with the soil damping and
+            the boundary dashpots) enters each segment's basis (multi-point rational Krylov
+            moment matching, Grimme 1997, as ``modal.py``'s soil_shifts). Default
+            (0.5, 1, 1.5, 2, 3, 4, 6, 8), i.e. 25-400 Hz: with five shifts (0.5-8) the soft
+            track errs by up to 7 % in 40-400 Hz. Empty: none.
+        shift_tolerance: relative M-norm (of the largest) below which a direction of a
+            segment's shifted responses is dropped. 1e-4: soft track within 1.3 %; 1e-3
+            keeps 21 % fewer vectors for 2.6 % (80-400 Hz).
+        window_bays: 0 (default): the shifted responses are solved on the whole soil (one
+            sparse factorisation per shift); n > 0: on the segment and n bays each side,
+            the soil beyond held fixed (cost independent of the track length, shared by
+            identical windows). Windows of 3 bays err by 16 % on soft ground (waves below
+            100 Hz travel the whole 30-bay track), 0.8 % on stiff ground.
     """
 
     segment_bays: int = param(4, unit=None, doc="Sleeper bays per soil segment",
-                              source="measured: docs/track_segments.md")
-    cutoff: float = param(400.0, unit="Hz",
+                              source="measured on the 30-bay soft track, "
+                                     "docs/track_segments.md")
+    cutoff: float = param(50.0, unit="Hz",
                           doc="Fixed-interface modes of each soil segment below this "
-                              "frequency are kept",
-                          source="measured: docs/track_segments.md")
+                              "frequency are kept; unit of the shifts",
+                          source="measured on the 30-bay soft track, docs/track_segments.md")
     shifts: tuple[float, ...] = param(
-        (), unit=None,
-        doc="Multiples of the cut-off at which the segment's response to the soil surface "
-            "enters the basis, separated by spaces or commas (empty: none)",
-        source="measured: docs/track_segments.md")
-
+        (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0), unit=None,
+        doc="Multiples of the cut-off at which the soil's response to the ballast loads "
+            "enters each segment's basis, separated by spaces or commas (empty: none)",
+        source="rational Krylov moment matching (Grimme 1997); measured, "
+               "docs/track_segments.md")
     shift_tolerance: float = param(1e-4, unit="1",
-                                   doc="Relative M-norm below which a segment's shifted "
-                                       "responses are dropped",
-                                   source="measured: docs/track_segments.md")
-
-    window_bays: int = param(4, unit=None,
-                             doc="Bays of soil on each side of a segment in the local "
-                                 "solves that give its shifted responses",
-                             source="measured: docs/track_segments.md")
+                                   doc="Relative M-norm below which a direction of a "
+                                       "segment's shifted responses is dropped",
+                                   source="measured on the 30-bay soft track, "
+                                          "docs/track_segments.md")
+    window_bays: int = param(0, unit=None,
+                             doc="Bays of soil on each side of a segment in the solves of "
+                                 "its shifted responses (0: the whole soil)",
+                             source="windows of 3 bays err 16 % on soft ground, "
+                                    "docs/track_segments.md")
 
     def __post_init__(self) -> None:
         _check("segments", "window_bays", self.window_bays, integer=True, minimum=0)
@@ -279,9 +301,18 @@ def segment_reduction(system: TrackSystem, settings: SegmentSettings | None = No
             ekey = key + wkey + where[inner].tobytes() + where[bnd].tobytes()
             extra = enriched.get(ekey) if settings.window_bays else None
             if extra is None:
-                # the part of the shifted responses that the constraint modes do not give
-                d = np.hstack([u[where[inner]] - red.psi @ np.where(
-                    where[bnd, None] >= 0, u[np.maximum(where[bnd], 0)], 0.0) for u in us])
+                # the part of the shifted responses that the constraint modes do not give,
+                # of the loads whose response reaches this segment (above the tolerance of
+                # the largest: on a long track most loads are far away)
+                parts = []
+                for u in us:
+                    ui = u[where[inner]]
+                    size = np.abs(ui).max(axis=0)
+                    near = size > settings.shift_tolerance * max(size.max(), 1e-300)
+                    ub = np.where(where[bnd, None] >= 0, u[np.maximum(where[bnd], 0)][:, near],
+                                  0.0)
+                    parts.append(ui[:, near] - red.psi @ ub)
+                d = np.hstack(parts)
                 extra = _m_orthonormal(d, M[inner][:, inner], basis,
                                        settings.shift_tolerance**2)
                 enriched[ekey] = extra
