@@ -1,5 +1,5 @@
 """Segmented Craig-Bampton reduction of the subsoil: a sparse reduced ``TrackSystem`` whose
-size and factorisation cost grow linearly with the track length.
+size and sparse factorisation grow linearly with the track length (block-local basis).
 
 The global reductions of ``modal.py`` end in dense eigen-solves whose cost grows as the cube
 of the track length. Here the soil is cut along the track into segments of
@@ -10,20 +10,24 @@ of the track length. Here the soil is cut along the track into segments of
   dofs the track touches (the surface under the ballast footprints), the soil dofs that carry
   boundary dashpots, and every soil dof on the vertical cut lines between segments;
 * the interior i of each segment is represented by its static constraint modes
-  psi = -K_ii^-1 K_ib (exact static response of the interior to its boundary) and its
+  psi = -K_ii^-1 K_ib (exact static response of the interior to its boundary), its
   fixed-interface normal modes K_ii phi = omega^2 M_ii phi below ``SegmentSettings.cutoff``,
-  optionally enriched by the interior's dynamic response to the soil surface at multiples of
-  the cut-off (``SegmentSettings.shifts``, moment matching as in ``modal.py``).
+  and the part psi does not give of the soil's exact response to the ballast loads at
+  ``SegmentSettings.shifts`` (multi-point rational Krylov moment matching, as ``modal.py``'s
+  soil shifts), compressed per segment.
 
 With V the block-local basis (identity on the kept dofs; psi and phi on each segment's
 interior rows), the reduced system is M_r = V^T M V, C_r = V^T C V, K_r = V^T K V: sparse,
 one dense block per segment coupled to its neighbours only through the cut lines, so that
-a sparse factorisation of K_eff = K_r + (2/h) C_r + (4/h^2) M_r costs O(segments). The
+the fill of a sparse factorisation of K_eff = K_r + (2/h) C_r + (4/h^2) M_r grows as the
+number of segments. The
 returned object is a ``TrackSystem`` with T_r = T V and the kept dofs' ``free_index``, so every
 observation operator, the unreduced receptance and a direct time stepper work unchanged.
 
-Identical segments (equal interior and coupling matrices, exactly, as on a uniform track
-away from its ends) share one reduction.
+Identical segments (equal interior and coupling matrices, exactly, as on a uniform track)
+share one constraint- and normal-mode reduction. The shifted responses are solved on the
+whole soil by default (``window_bays=0``): one sparse factorisation per shift, and each
+segment takes the loads whose response reaches it above ``shift_tolerance``.
 
 Pure numpy/scipy. Measurements: docs/track_segments.md.
 """
