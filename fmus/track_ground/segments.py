@@ -317,6 +317,12 @@ def segment_reduction(system: TrackSystem, settings: SegmentSettings | None = No
                                   0.0)
                     parts.append(ui[:, near] - red.psi @ ub)
                 d = np.hstack(parts)
+                if d.shape[1] > d.shape[0] // 2:
+                    # more responses than the interior can hold: their range first (an SVD
+                    # costs n_i^2 per column, the Gram matrix below columns^2 per row)
+                    U, S, _ = np.linalg.svd(d, full_matrices=False)
+                    d = U[:, S > 1e-3 * settings.shift_tolerance * max(S[0], 1e-300)] * \
+                        S[S > 1e-3 * settings.shift_tolerance * max(S[0], 1e-300)]
                 extra = _m_orthonormal(d, M[inner][:, inner], basis,
                                        settings.shift_tolerance**2)
                 enriched[ekey] = extra
