@@ -136,8 +136,8 @@ def test_receptance_above_sleeper_agrees_with_unreduced_receptance(stiff16):
 
 def test_stiff_30_bays_receptance_per_band():
     """Default settings, 30-bay paper track on stiff ground: measured worst errors on 150
-    frequencies 0.0003 / 0.0002 / 0.001 / 0.00003 % per band (docs/track_segments.md); here
-    on 24 frequencies, asserted at 0.05 %, far inside the issue's 1 % (1.5 % in 80-400 Hz)."""
+    frequencies 0.000 / 0.000 / 0.001 / 0.000 % per band (docs/track_segments.md); here on
+    24 frequencies, asserted at 0.05 %, far inside the issue's 1 % (1.5 % in 80-400 Hz)."""
     p = _track("stiff", 30)
     system = assemble(p)
     reduced = reduce_segments(system, SegmentSettings())
