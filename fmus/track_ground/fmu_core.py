@@ -25,9 +25,14 @@ deflection under the contact forces set so far, at the positions set so far; lea
 initialisation mode fixes that static state as the initial state (no drop transient). After
 initialisation, setting inputs changes no output before the next fmi2DoStep.
 
-The modal model comes from the on-disk cache of :mod:`railcosim_fmus.track_ground.cache` (computed
-and stored on first use: for the paper's 100-bay track that takes about a minute; ``railcosim
-track-cache`` precomputes it). A step that cannot be completed (contact off the track or off
+The parameter ``solver.method`` chooses how the model is stepped in time (:mod:`.solver`):
+'modal' (default, the seed paper's complex modes) takes the modal model from the on-disk cache
+of :mod:`railcosim_fmus.track_ground.cache` (computed and stored on first use: for the paper's
+100-bay track that takes about a minute; ``railcosim track-cache`` precomputes it); 'direct'
+integrates the unreduced FE model in time and 'segments' the FE model with its soil reduced
+by segments, with no modal model and no cache file (the same inputs, outputs, snapshots and
+step Jacobians; ``mode_count`` is 0 for them and ``dof_count`` says what is stepped).
+A step that cannot be completed (contact off the track or off
 the irregularity profile, non-finite inputs, wrong communication point) leaves the state
 untouched and returns a reason, which the FMU reports as fmi2Discard. Snapshots for
 fmi2Get/SetFMUstate copy what the setters change in place (inputs, parameter values) on save
@@ -38,7 +43,6 @@ into them raises), so one saved state can be restored any number of times.
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,8 +51,6 @@ from typing import Any
 import numpy as np
 from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
 
-from .cache import cache_dir, cache_key, load_or_reduce
-from .compliance import StepCompliance
 from .dynamics import TrackOutputs, TrackState, reuse_default
 from .elements import linear_interpolation
 from .fmu_parameters import (
@@ -58,14 +60,15 @@ from .fmu_parameters import (
     MODEL_PARAMETERS,
     PRESET,
     StudyParameter,
+    method_parameters,
     model_parameters,
     model_value,
 )
-from .modal import ModalModel, ModalParameters
+from .modal import ModalParameters
 from .parameters import ParameterError, TrackParameters
 from .profile import DefectedProfile, SmoothProfile, read_profile_csv
 from .rail_defects import parse_rail_defects
-from .supports import SupportedTrack, track_with_supports
+from .solver import Compliance, PreparedTrack, load_modal_model, prepare
 
 __all__ = [
     "DEFAULT_CONTACT_COUNT",
@@ -167,26 +170,6 @@ def default_values() -> dict[str, Any]:
     return {p.name: p.default for p in STUDY_PARAMETERS}
 
 
-def load_modal_model(params: TrackParameters, modal: ModalParameters,
-                     directory: str | Path | None = None,
-                     log: Callable[[str], None] | None = None) -> ModalModel:
-    """The modal model from the cache, reduced and stored first if it is not there.
-
-    ``directory``: cache folder ('' or None: :func:`railcosim_fmus.track_ground.cache.cache_dir`).
-    ``log`` receives one line saying where the model came from and how long it took.
-    """
-    folder = Path(directory) if directory else cache_dir()
-    started = time.perf_counter()
-    model, cached = load_or_reduce(params, modal, directory=folder, log=log)
-    if log is not None:
-        seconds = time.perf_counter() - started
-        where = folder / f"{cache_key(params, modal)}.npz"
-        action = "loaded from" if cached else "reduced and stored in"
-        log(f"modal track-ground model ({params.mesh.bays} bays, {model.n_modes} modes) "
-            f"{action} {where} in {seconds:.1f} s")
-    return model
-
-
 class _Outputs:
     """Outputs at the FMU's current time (arrays per contact; probes name -> z, v, a).
 
@@ -256,10 +239,10 @@ class _Runtime:
 
 
 class _Probes:
-    """Where the probe outputs come from in ``MovingLoadTrack`` outputs, with weights."""
+    """Where the probe outputs come from in the stepper's outputs, with weights."""
 
-    def __init__(self, params: TrackParameters, model: ModalModel, values: Mapping[str, Any]
-                 ) -> None:
+    def __init__(self, params: TrackParameters, soil_x: np.ndarray | None,
+                 values: Mapping[str, Any]) -> None:
         k = values["probe_sleeper"]
         params.sleeper_position(k)  # validates k against the number of bays
         length = params.track_length
@@ -271,7 +254,6 @@ class _Probes:
         self.rail_x = np.array([params.sleeper_position(k), values["probe_rail_x"]])
         self.soil_nodes: np.ndarray | None = None
         self.soil_weights = np.zeros(2)
-        soil_x = model.probe_x.get("soil_surface")
         if soil_x is not None and soil_x.size >= 2:
             # The surface displacement is linear between the nodes of the bilinear quads: linear
             # interpolation between the two nodes around x is the FE field itself.
@@ -279,7 +261,7 @@ class _Probes:
                                                                       values["probe_soil_x"])
 
     def request(self) -> dict[str, np.ndarray]:
-        """The ``probes`` argument of MovingLoadTrack."""
+        """The ``probes`` argument of MovingLoadTrack and DirectTrack."""
         probes = {"sleeper": np.array([self.sleeper_index]),
                   "ballast_bottom": np.array([self.sleeper_index]), "rail": self.rail_x}
         if self.soil_nodes is not None:
@@ -370,14 +352,23 @@ class _RailSurface:
 class _Setup:
     """Everything built from the parameters (constant after initialisation, not in snapshots)."""
 
-    def __init__(self, values: Mapping[str, Any], params: TrackParameters, model: ModalModel,
-                 default_profile: Path | None, reuse: bool = True) -> None:
+    def __init__(self, values: Mapping[str, Any], params: TrackParameters,
+                 prepared: PreparedTrack, default_profile: Path | None, reuse: bool = True
+                 ) -> None:
         check_run_parameter("initial_speed", values["initial_speed"])
         self.params = params
-        self.model = model
-        self.probes = _Probes(params, model, values)
-        self.track = track_with_supports(self.model, self.probes.request(), params, reuse)
+        self.prepared = prepared
+        self.probes = _Probes(params, prepared.soil_surface_x, values)
+        self.track = prepared.stepper(self.probes.request(), params, reuse)
         self.surface = _RailSurface(values, default_profile, reuse)
+        self._compliance: Compliance | None = None
+
+    @property
+    def compliance(self) -> Compliance:
+        """The step compliance of ``track`` (made on first use)."""
+        if self._compliance is None:
+            self._compliance = self.prepared.compliance(self.track)
+        return self._compliance
 
 
 def _off_track(x: np.ndarray, length: float) -> str | None:
@@ -416,7 +407,7 @@ class TrackFmuCore:
         self._reuse = reuse_default()
         """Reuse position-dependent work, lazy probes, shared read-only snapshots (issue 15);
         False (RAILCOSIM_REUSE=0): the previous path, for comparisons."""
-        self._model_cache: tuple[tuple, TrackParameters, ModalModel] | None = None
+        self._model_cache: tuple[tuple, TrackParameters, PreparedTrack] | None = None
         self._resolved_cache: tuple[tuple, tuple[TrackParameters, ModalParameters]] | None = \
             None
         self._setup_cache: tuple[tuple, _Setup] | None = None
@@ -426,7 +417,6 @@ class TrackFmuCore:
         # compliance, for the step-Jacobian outputs (compliance.py)
         self._last_step: tuple[np.ndarray, np.ndarray, float, float] | None = None
         self._step_jacobian: tuple[Any, np.ndarray, np.ndarray] | None = None
-        self._compliance: StepCompliance | None = None
 
     # ----------------------------------------------------------------- parameters and model
     @property
@@ -475,24 +465,28 @@ class TrackFmuCore:
             return _STUDY[name].default
         return model_value(target or name, self._resolved())
 
-    def _model(self) -> tuple[TrackParameters, ModalModel]:
+    def _model(self) -> tuple[TrackParameters, PreparedTrack]:
         values = self._run.values
         key = (self._model_key(), values["cache_directory"])
         if self._model_cache is None or self._model_cache[0] != key:
             params, modal = self.model_parameters()
-            model = load_modal_model(params, modal, values["cache_directory"], self._log)
-            self._model_cache = (key, params, model)
+            choice = method_parameters(self._model_values())
+            prepared = prepare(choice, params, modal, values["cache_directory"], self._log)
+            if self._log is not None:
+                self._log(prepared.summary)
+            self._model_cache = (key, params, prepared)
         return self._model_cache[1], self._model_cache[2]
 
     def setup(self) -> _Setup:
-        """Model, probes and irregularity for the current parameter values (cached; the modal
-        model is loaded again only when a parameter it depends on changed)."""
+        """Model, probes and irregularity for the current parameter values (cached; the model
+        is prepared again (the modal model loaded, the FE model assembled) only when a
+        parameter it depends on changed)."""
         if self._run.initialised and self._setup_cache is not None:
             return self._setup_cache[1]  # parameters are fixed after initialisation
         key = tuple(self._run.values.items())
         if self._setup_cache is None or self._setup_cache[0] != key:
-            params, model = self._model()
-            self._setup_cache = (key, _Setup(self._run.values, params, model,
+            params, prepared = self._model()
+            self._setup_cache = (key, _Setup(self._run.values, params, prepared,
                                              self._default_profile, self._reuse))
         return self._setup_cache[1]
 
@@ -651,14 +645,9 @@ class TrackFmuCore:
             zeros = np.zeros((self._n, self._n))
             return zeros, zeros
         if self._step_jacobian is None or self._step_jacobian[0] is not self._last_step:
-            # with hanging sleepers: the compliance of the track without their unilateral
-            # supports (a prior for the master's Newton update, which it drops for the rest
-            # of a step when it does not reduce the residual)
-            stepper = self.setup().track
-            track = stepper.base if isinstance(stepper, SupportedTrack) else stepper
-            if self._compliance is None or self._compliance.track is not track:
-                self._compliance = StepCompliance(track)
-            d_z, d_vz = self._compliance.matrices(*self._last_step)
+            # the method's own (solver.PreparedTrack.compliance); with hanging sleepers and
+            # 'modal', that of the track without their unilateral supports
+            d_z, d_vz = self.setup().compliance(*self._last_step)
             self._step_jacobian = (self._last_step, d_z, d_vz)
         return self._step_jacobian[1], self._step_jacobian[2]
 
@@ -696,8 +685,15 @@ class TrackFmuCore:
                          "stay in [0, track_length]"), self.track_length, None)
         add(VariableSpec("mode_count", "calculatedParameter", "fixed", None,
                          "Complex modal coordinates of the reduced model (conjugate pairs "
-                         "counted once)", "Integer"),
-            lambda: self.setup().model.n_modes, None)
+                         "counted once); 0 for solver.method 'direct' and 'segments' (no "
+                         "modes)", "Integer"),
+            lambda: self.setup().prepared.mode_count, None)
+        add(VariableSpec("dof_count", "calculatedParameter", "fixed", None,
+                         "Coordinates stepped in time: the complex modal coordinates for "
+                         "solver.method 'modal' (= mode_count), the FE system's degrees of "
+                         "freedom for 'direct' (unreduced) and 'segments' (soil reduced)",
+                         "Integer"),
+            lambda: self.setup().prepared.dof_count, None)
         for i in range(n):
             c = f"contact[{i + 1}]"
             add(VariableSpec(f"{c}.x", "input", "continuous", "m",

@@ -7,6 +7,11 @@ under its structured name (``rail.youngs_modulus``, ``subsoil.layers[1].density`
 source of the field's metadata (:mod:`railcosim_fmus.common.schema`). A new field appears here,
 in the FMU, in the case validation and in ``railcosim case`` without any other change.
 
+The fields of :class:`~.solver.MethodParameters` (``solver.method``, ``direct.<field>``,
+``segments.<field>``: how the model is stepped in time) are FMU parameters the same way
+(:data:`METHOD_FIELDS`, :func:`method_parameters`); they do not enter the modal model, nor its
+cache key.
+
 Layers: ``subsoil.layer_count`` (1..6, default 2) layers are used, ``subsoil.layers[0]`` at the
 top; the FMU always declares :data:`~.parameters.MAX_SOIL_LAYERS` = 6 sets of layer
 parameters (FMI 2.0 has no variable-size parameter lists), and a layer beyond the paper's two
@@ -48,14 +53,17 @@ from .parameters import (
     TrackParameters,
 )
 from .sections import parse_track_sections
+from .solver import MethodParameters
 
 __all__ = [
     "ALIASES",
     "LEGACY_PARAMETERS",
+    "METHOD_FIELDS",
     "MODEL_FIELDS",
     "MODEL_PARAMETER_NAMES",
     "PRESET",
     "StudyParameter",
+    "method_parameters",
     "model_parameters",
     "model_value",
     "parameter_problems",
@@ -84,6 +92,12 @@ MODEL_FIELDS: tuple[SchemaField, ...] = _model_fields()
 in dataclass order."""
 
 _FIELDS: dict[str, SchemaField] = {f.name: f for f in MODEL_FIELDS}
+
+METHOD_FIELDS: tuple[SchemaField, ...] = tuple(schema_fields(MethodParameters))
+"""The time-stepping method and the settings of the time-domain methods (``solver.method``,
+``direct.*``, ``segments.*``), in dataclass order."""
+
+_METHOD_FIELDS: dict[str, SchemaField] = {f.name: f for f in METHOD_FIELDS}
 
 PRESET = "subsoil"
 """The legacy preset parameter: 'stiff', 'soft' or 'rigid'."""
@@ -144,12 +158,14 @@ SECTIONS_PARAMETER = StudyParameter(
 MODEL_PARAMETERS: tuple[StudyParameter, ...] = (*(
     StudyParameter(f.name, f.type, f.unit, f.default,
                    f"{f.doc}: {', '.join(f.choices)}" if f.choices else f.doc, f.source)
-    for f in MODEL_FIELDS), SECTIONS_PARAMETER)
-"""One FMU parameter per model field, and the sections list."""
+    for f in (*MODEL_FIELDS, *METHOD_FIELDS)), SECTIONS_PARAMETER)
+"""One FMU parameter per model field and per method field, and the sections list."""
 
 MODEL_PARAMETER_NAMES: tuple[str, ...] = (*(p.name for p in LEGACY_PARAMETERS),
-                                          *(f.name for f in MODEL_FIELDS), SECTIONS)
-"""The FMU parameters that define the modal model (the others only read it)."""
+                                          *(f.name for f in MODEL_FIELDS), SECTIONS,
+                                          *(f.name for f in METHOD_FIELDS))
+"""The FMU parameters that define the model the FMU steps: the modal model's, then the
+method's (the others only read it)."""
 
 _KNOWN = frozenset(MODEL_PARAMETER_NAMES)
 
@@ -189,12 +205,28 @@ def _structured(values: Mapping[str, Any], base: TrackParameters) -> dict[str, A
     return result
 
 
+def method_parameters(values: Mapping[str, Any]) -> MethodParameters:
+    """The method and its settings for FMU parameter values (other names are ignored,
+    missing ones take defaults). Raises ParameterError naming the FMU parameter, the value
+    and what is allowed."""
+    given: dict[tuple[str | int, ...], Any] = {}
+    try:
+        for name, value in values.items():
+            spec = _METHOD_FIELDS.get(name)
+            if spec is not None:
+                given[spec.path] = convert(spec, value)
+        return build(MethodParameters, MethodParameters(), given)
+    except ParameterError as error:
+        raise ParameterError(f"{error} (from the track FMU parameters)") from None
+
+
 def model_parameters(values: Mapping[str, Any]) -> tuple[TrackParameters, ModalParameters]:
     """Track and modal parameters for FMU parameter values (missing names take defaults).
 
     ``values`` may hold the legacy names and the structured ones (the FMU's model
     parameters, :data:`MODEL_PARAMETER_NAMES`). Raises ParameterError naming the FMU
-    parameter and the model field when a value is not allowed.
+    parameter and the model field when a value is not allowed. The method's parameters
+    are checked too (:func:`method_parameters`) but do not change the result.
     """
     unknown = sorted(set(values) - _KNOWN)
     if unknown:
@@ -219,6 +251,7 @@ def model_parameters(values: Mapping[str, Any]) -> tuple[TrackParameters, ModalP
         modal = build(ModalParameters, ModalParameters(), modal_values)
     except ParameterError as error:
         raise ParameterError(f"{error} (from the track FMU parameters)") from None
+    method_parameters(values)
     return params, modal
 
 
@@ -244,6 +277,8 @@ def model_value(name: str, resolved: tuple[TrackParameters, ModalParameters]) ->
     if name == SECTIONS:
         sections = resolved[0].sections
         return json.dumps(sections.to_list()) if sections else SECTIONS_PARAMETER.default
+    if name in _METHOD_FIELDS:  # not part of the resolved model: its default unless set
+        return _METHOD_FIELDS[name].default
     spec = _FIELDS[ALIASES.get(name, name)]
     return _field_value(spec, *resolved)
 
