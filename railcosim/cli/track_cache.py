@@ -5,6 +5,9 @@ The track FMU loads its reduced modal model from the cache of
 track takes about a minute in the first fmi2ExitInitializationMode (or first output read in
 initialisation mode). This command does that work ahead, for the same parameter names and
 values the FMU takes, so that the first simulation starts at once.
+
+With ``--set solver.method=direct`` (or ``segments``) the FMU integrates the FE model in time
+and uses no modal model: the command says so and stores nothing (exit status 0).
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ def _parse_settings(settings: tuple[str, ...]) -> dict[str, object]:
             raise click.BadParameter(f"{item!r}: expected NAME=VALUE", param_hint="--set")
         if name not in model_keys:
             raise click.BadParameter(
-                f"{name!r} is not a parameter of the modal model; choose from "
+                f"{name!r} is not a parameter of the track's model; choose from "
                 f"{', '.join(k for k in model_keys if k not in ('subsoil', 'bays'))}",
                 param_hint="--set")
         if kinds[name] == "String":
@@ -64,8 +67,16 @@ def track_cache(subsoils: tuple[str, ...], bays: int, settings: tuple[str, ...],
     """Reduce the track-ground model for the track FMU's parameters and store it in the cache
     (a model already there is only loaded)."""
     from railcosim_fmus.track_ground.fmu_core import load_modal_model, model_parameters
+    from railcosim_fmus.track_ground.fmu_parameters import method_parameters
 
     extra = _parse_settings(settings)
     for subsoil in dict.fromkeys(subsoils):
-        params, modal = model_parameters({**extra, "subsoil": subsoil, "bays": bays})
+        values = {**extra, "subsoil": subsoil, "bays": bays}
+        params, modal = model_parameters(values)
+        method = method_parameters(values).method
+        if method != "modal":
+            click.echo(f"solver.method = {method}: the track FMU integrates the FE model "
+                       f"({subsoil}, {bays} bays) in time and uses no modal model; nothing to "
+                       "cache")
+            continue
         load_modal_model(params, modal, cache_dir, log=lambda line: click.echo(line))

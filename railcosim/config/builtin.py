@@ -133,6 +133,33 @@ def _defect_case(name: str) -> dict[str, Any]:
     return data
 
 
+# Long track (issue 14, docs/track_fmu.md "Methods"): 300 bays (195 m) on the paper's stiff
+# ground, integrated in time on the unreduced FE model (solver.method 'direct'; a modal
+# reduction of 300 bays would take 25-55 min and 14-23 GB). The bogie runs in the middle, far
+# from both ends: wheel 1 from 95.0023 m (wheel 2 from 92.1023 m) for 0.2 s to 106.1 m,
+# passing the probe sleeper 155 (100.425 m) at 0.098 s and 0.150 s; the default irregularity
+# profile (0-80 m) is laid from x = 85 m (irregularity_offset -85 m: 7.1-21.1 m of profile).
+LONG_CASES: dict[str, str] = {
+    "long-stiff": "X2000 bogie at 200 km/h in the middle of a 300-bay (195 m) track on the "
+                  "paper's stiff subsoil, unreduced FE model integrated in time "
+                  "(solver.method 'direct'), default irregularity from x = 85 m, probes at "
+                  "sleeper 155, 0.2 s",
+}
+"""Built-in long-track case name -> what it is."""
+
+_LONG: dict[str, Any] = {
+    "simulation": {"stop_time": 0.2},
+    "fmu": [
+        {"name": "track", "parameters": {
+            "subsoil": "stiff", "bays": 300, "solver.method": "direct",
+            "irregularity": "default", "irregularity_offset": -85.0,
+            "probe_sleeper": 155, "probe_rail_x": 100.75, "probe_soil_x": 100.425}},
+        {"name": "vehicle", "parameters": {"first_wheel_position": 95.0023}},
+    ],
+}
+BUILTIN_CASES.update(LONG_CASES)
+
+
 def builtin_case_data(name: str = DEFAULT_CASE) -> dict[str, Any]:
     """The TOML-shaped data of a built-in case (a fresh copy)."""
     from .train_cases import train_case_data
@@ -146,6 +173,8 @@ def builtin_case_data(name: str = DEFAULT_CASE) -> dict[str, Any]:
                          f"{', '.join(BUILTIN_CASES)}"], name)
     if name in _DEFECT_CASES:
         return _defect_case(name)
+    if name in LONG_CASES:
+        return merge_defaults(copy.deepcopy(_LONG), _variant("paper", "stiff", True))
     size, subsoil, kind = name.split("-")
     return _variant(size, subsoil, kind == "irregular")
 

@@ -167,6 +167,14 @@ class RunCase:
         return self.problem.instance_names[1]
 
     @property
+    def track_method(self) -> str:
+        """The track FMU's ``solver.method``: 'modal' (the run needs the modal model in the
+        cache), 'direct' or 'segments' (no modal model: nothing to prepare)."""
+        from railcosim_fmus.track_ground.fmu_parameters import method_parameters
+
+        return method_parameters(self.cosim.start_values.get(self.track_name, {})).method
+
+    @property
     def irregular(self) -> bool:
         """True if the rail has an irregularity profile."""
         return self.problem.surface.profile is not None

@@ -4,7 +4,9 @@ A case's ``[fmu.parameters]`` of the project track FMU map onto
 :class:`railcosim_fmus.track_ground.parameters.TrackParameters` and
 :class:`railcosim_fmus.track_ground.modal.ModalParameters` field by field, under structured
 names (``"rail.youngs_modulus"``, ``"subsoil.layers[1].density"``, ``"modal.soil_cutoff"``),
-plus the legacy flat names and the run settings (irregularity, probes); those of the bogie
+plus the method of time stepping (``"solver.method"``, ``"direct.*"``, ``"segments.*"``:
+:class:`railcosim_fmus.track_ground.solver.MethodParameters`), the legacy flat names and the run
+settings (irregularity, probes); those of the bogie
 FMU onto :class:`railcosim_fmus.vehicle.parameters.VehicleParameters`. Units, defaults and
 sources come from the dataclass fields' metadata (:mod:`railcosim_fmus.common.schema`).
 
@@ -22,6 +24,7 @@ from typing import Any
 from railcosim_fmus.common.schema import SchemaField
 from railcosim_fmus.track_ground.fmu_parameters import (
     ALIASES,
+    METHOD_FIELDS,
     MODEL_FIELDS,
     MODEL_PARAMETER_NAMES,
     PRESET,
@@ -142,10 +145,11 @@ def track_entry(given: Mapping[str, Any], run_parameters: Mapping[str, tuple[Any
 
     ``given``: the entry's parameters (legacy or structured names, run settings);
     ``run_parameters``: run setting name -> (default, comment). Returns the parameters
-    (every model field under its structured name, with the value ``given`` resolves to, then
-    every run setting) and name -> comment. The legacy names are not written: each stands
-    for a field written under its structured name, and writing both would let an edit of
-    one be overridden by the other.
+    (every model field under its structured name, with the value ``given`` resolves to, the
+    method's fields if ``given`` sets one of them (an entry of the default 'modal' method
+    that sets none is written as before), then every run setting) and name -> comment. The
+    legacy names are not written: each stands for a field written under its structured
+    name, and writing both would let an edit of one be overridden by the other.
     """
     model = {k: v for k, v in given.items() if k in _MODEL_NAMES}
     resolved = model_parameters(model)
@@ -164,6 +168,10 @@ def track_entry(given: Mapping[str, Any], run_parameters: Mapping[str, tuple[Any
         comments[spec.name] = field_comment(spec)
     parameters[SECTIONS] = model_value(SECTIONS, resolved)
     comments[SECTIONS] = f"[-] {SECTIONS_PARAMETER.description}"
+    if any(spec.name in model for spec in METHOD_FIELDS):
+        for spec in METHOD_FIELDS:
+            parameters[spec.name] = model.get(spec.name, spec.default)
+            comments[spec.name] = field_comment(spec)
     for name, (default, comment) in run_parameters.items():
         parameters[name] = given.get(name, default)
         comments[name] = comment

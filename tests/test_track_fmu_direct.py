@@ -1,0 +1,303 @@
+"""The track FMU's choice of method (``solver.method``, fmus/track_ground/solver.py; issue 14).
+
+* 'direct' in the FMU core is ``DirectTrack`` itself: the same outputs, probes and step
+  compliance bit for bit as the stepper driven directly on the same assembled system;
+* a coupled run (both project FMUs through the orchestrator) with 'direct' against the
+  unreduced reference (railcosim/reference/unreduced.py): with the same trapezoidal rule and
+  the same step h on the track, the difference is the co-simulation's (the vehicle FMU's RK4
+  against the reference's Newmark, the master's coupling iterations); against 'modal' it is
+  the modal reduction and its exponential integrator as well;
+* snapshots restore bit-exactly; bad values are named with what is allowed; the modal cache
+  key of the default method is the one before the method existed, and 'direct' writes no
+  cache file.
+
+Track of the core tests: the paper's stiff ground, 16 bays (1,218 dofs), probes at sleeper 8.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from railcosim_fmus.common.errors import ParameterError
+from railcosim_fmus.track_ground import assemble
+from railcosim_fmus.track_ground.cache import cache_key
+from railcosim_fmus.track_ground.direct import DirectSettings, DirectTrack
+from railcosim_fmus.track_ground.elements import linear_interpolation
+from railcosim_fmus.track_ground.fmu_core import STUDY_PARAMETERS, TrackFmuCore
+from railcosim_fmus.track_ground.fmu_parameters import (
+    METHOD_FIELDS,
+    method_parameters,
+    model_parameters,
+    parameter_problems,
+)
+
+from railcosim.config.schema import track_entry, track_problems
+
+H = 1e-4
+SPEED = 55.5
+VALUES = {"subsoil": "stiff", "bays": 16, "probe_sleeper": 8, "probe_rail_x": 5.0,
+          "probe_soil_x": 4.9, "initial_speed": SPEED}
+START = np.array([6.0, 3.1])
+
+
+def _core(method: str = "direct", log=None, **values) -> TrackFmuCore:
+    core = TrackFmuCore(2, log=log)
+    for name, value in {**VALUES, "solver.method": method, **values}.items():
+        core.set_parameter(name, value)
+    for i in range(2):
+        core.set_input("x", i, START[i])
+    return core
+
+
+def _forces(k: int) -> np.ndarray:
+    """Contact forces of step k (N): the static load with a swing of a few kN."""
+    return np.array([89.5e3 + 3e3 * np.sin(0.7 * k), 88.0e3 - 2e3 * np.cos(0.5 * k)])
+
+
+def _step(core: TrackFmuCore, k: int) -> None:
+    """Step k (1-based) of the test runs: contacts at START + SPEED k H."""
+    x = START + SPEED * H * k
+    for i, (xi, fi) in enumerate(zip(x, _forces(k), strict=True)):
+        core.set_input("x", i, xi)
+        core.set_input("force", i, fi)
+    assert core.do_step((k - 1) * H, H) is None
+
+
+def _outputs(core: TrackFmuCore) -> list[float]:
+    out = core.current_outputs()
+    return [*out.rail_z, *out.rail_vz, *(v for name in sorted(out.probes)
+                                          for v in out.probes[name])]
+
+
+def test_direct_in_the_fmu_core_is_direct_track_itself():
+    """The core's outputs, probes and step Jacobian equal those of a DirectTrack built here
+    on the same assembled system with the probe points of the FMU's parameters (the soil
+    probe interpolated between the two surface nodes around probe_soil_x): bit for bit."""
+    core = _core()
+    assert core.exit_initialisation() is None
+    params, _ = model_parameters({k: VALUES[k] for k in ("subsoil", "bays")})
+    system = assemble(params)
+    soil_x, _ = system.soil_surface()
+    nodes, weights = linear_interpolation(soil_x, VALUES["probe_soil_x"])
+    k = VALUES["probe_sleeper"] - 1
+    track = DirectTrack(system, {"sleeper": np.array([k]), "ballast_bottom": np.array([k]),
+                                 "rail": np.array([params.sleeper_position(k + 1), 5.0]),
+                                 "soil_surface": nodes}, DirectSettings())
+    force = np.array([core.input_value("force", i) for i in range(2)])
+    state = track.static_state(START, force, speed=SPEED)
+    table = {spec.name: getter for spec, getter, _ in core.variables()}
+    assert (table["mode_count"](), table["dof_count"]()) == (0, system.n_dofs)
+
+    def expected(out) -> dict[str, float]:
+        p = out.probes
+        values = {"contact[1].rail_deflection": out.rail_z[0],
+                  "contact[2].rail_deflection": out.rail_z[1],
+                  "contact[1].rail_z": out.rail_z[0], "contact[2].rail_vz": out.rail_vz[1]}
+        for q, s in (("z", "z"), ("vz", "v"), ("az", "a")):
+            values[f"probe.sleeper.{q}"] = p["sleeper"][s][0]
+            values[f"probe.ballast_bottom.{q}"] = p["ballast_bottom"][s][0]
+            values[f"probe.rail_at_sleeper.{q}"] = p["rail"][s][0]
+            values[f"probe.rail.{q}"] = p["rail"][s][1]
+            values[f"probe.soil_surface.{q}"] = float(weights @ p["soil_surface"][s])
+        return values
+
+    def check(out) -> None:
+        for name, value in expected(out).items():
+            assert table[name]() == float(value), name
+
+    check(track.outputs(state))
+    for step in range(1, 6):
+        _step(core, step)
+        state, out = track.step(state, START + SPEED * H * step, _forces(step), H)
+        check(out)
+    d_z, d_vz = track.compliance(state.x, state.speed, H, H)
+    np.testing.assert_array_equal(core.step_compliance()[0], d_z)
+    np.testing.assert_array_equal(core.step_compliance()[1], d_vz)
+    assert 1e-10 < d_z[0, 0] < 3e-10  # a stiff rail under the wheel: ~0.15-0.25 mm/MN
+
+
+def test_snapshots_restore_the_direct_track_bit_exactly():
+    """A state saved after two steps and restored twice gives the same three further steps
+    bit for bit, and the same outputs as the run that never rolled back."""
+    core = _core()
+    assert core.exit_initialisation() is None
+    for step in (1, 2):
+        _step(core, step)
+    saved, saved_outputs = core.snapshot(), _outputs(core)
+    straight = []
+    for step in (3, 4, 5):
+        _step(core, step)
+        straight.append(_outputs(core))
+    for _ in range(2):
+        core.restore(saved)
+        assert _outputs(core) == saved_outputs
+        replay = []
+        for step in (3, 4, 5):
+            _step(core, step)
+            replay.append(_outputs(core))
+        assert replay == straight
+
+
+def test_direct_needs_no_modal_cache_and_logs_its_method(tmp_path):
+    """'direct' writes nothing to the cache folder and says at initialisation which method
+    ran and what it cost; 'modal' counts its complex modes in dof_count."""
+    lines: list[str] = []
+    core = _core(log=lines.append, cache_directory=str(tmp_path))
+    assert core.exit_initialisation() is None
+    assert list(tmp_path.iterdir()) == []
+    assert len(lines) == 1 and lines[0].startswith("solver.method = direct: FE model of 16 "
+                                                   "bays assembled (1218 dofs, no reduction)")
+    assert " s CPU)" in lines[0] and "no modal cache" in lines[0]
+
+
+def test_bad_method_values_are_named_with_what_is_allowed():
+    """Without an FMU model (parameter_problems, the case validation) and in the core: the
+    parameter, the value and the allowed values or range."""
+    problems = dict(parameter_problems({"solver.method": "fast", "direct.dissipation": 2.0,
+                                        "bays": 16}))
+    assert "solver.method = 'fast': must be one of modal, direct, segments" in \
+        problems["solver.method"]
+    assert "direct.dissipation = 2.0: must be a number in [0, 1]" in \
+        problems["direct.dissipation"]
+    cases = track_problems({"solver.method": "Direct", "segments.segment_bays": 0})
+    assert {tuple(names) for names, _ in cases} == {("solver.method",),
+                                                    ("segments.segment_bays",)}
+    with pytest.raises(ParameterError, match=r"solver.method = 'x': must be one of modal, "
+                                             r"direct, segments"):
+        method_parameters({"solver.method": "x"})
+    core = _core("segment")
+    reason = core.exit_initialisation()
+    assert reason is not None and "solver.method = 'segment'" in reason and \
+        "modal, direct, segments" in reason
+    assert core.do_step(0.0, H) == reason
+
+
+# Modal cache keys computed with the code of commit e723023, before solver.method existed
+# (cache_key(*model_parameters(values))): the default method must hit the same cache files.
+KEYS_BEFORE = [
+    ({}, "5523d8e6e3989256f2daa676"),
+    ({"subsoil": "stiff", "bays": 20}, "b05a8193a78a6df6e92360d0"),
+    ({"subsoil": "soft", "bays": 300}, "21b83d472e461cdb44c7d7f8"),
+    ({"subsoil": "rigid", "bays": 16, "pad.stiffness": 3e8}, "3704b1f577fc10f77b494cbd"),
+]
+
+
+@pytest.mark.parametrize("values, key", KEYS_BEFORE, ids=lambda v: str(v))
+def test_the_modal_cache_key_is_the_one_before_the_method_existed(values, key):
+    assert cache_key(*model_parameters(values)) == key
+    # the method's own parameters do not enter the modal model
+    assert cache_key(*model_parameters({**values, "solver.method": "modal",
+                                        "direct.dissipation": 0.5,
+                                        "segments.cutoff": 300.0})) == key
+
+
+def test_the_method_parameters_are_fmu_parameters_and_case_entries():
+    """solver.method and every direct.* / segments.* field is an FMU parameter with its
+    default; a case entry that sets the method writes them all, one that does not is
+    written as before (the stored cases/*.toml stay as they are)."""
+    declared = {p.name: p for p in STUDY_PARAMETERS}
+    assert declared["solver.method"].default == "modal"
+    for spec in METHOD_FIELDS:
+        assert declared[spec.name].default == spec.default and spec.doc and spec.source
+    assert {s.name.split(".")[0] for s in METHOD_FIELDS} == {"solver", "direct", "segments"}
+    run = {"probe_sleeper": (30, "[-] probe")}
+    plain, _ = track_entry({"bays": 16}, run)
+    assert not any(name in plain for name in declared if name.startswith("solver."))
+    chosen, comments = track_entry({"bays": 16, "solver.method": "direct"}, run)
+    assert chosen["solver.method"] == "direct" and "modal, direct, segments" in \
+        comments["solver.method"]
+    assert {s.name for s in METHOD_FIELDS} <= set(chosen)
+
+
+# -- the coupled run -----------------------------------------------------------------------
+CASE = """\
+[simulation]
+stop_time = 0.04
+[step]
+max_step = 1.0e-4
+[coupling]
+interface = ["contact[*].*"]
+[[coupling.tolerance]]
+unit = "N"
+atol = 1.0e-3
+rtol = 1.0e-6
+[[fmu]]
+name = "vehicle"
+path = "{vehicle}"
+parameters = {{ speed = 55.55555555555556, first_wheel_position = 6.0023 }}
+[[fmu]]
+name = "track"
+path = "{track}"
+parameters = {{ subsoil = "stiff", bays = 20, probe_sleeper = 10, probe_rail_x = 6.5, \
+probe_soil_x = 6.175, initial_speed = 55.55555555555556, irregularity = "default", \
+cache_directory = "{cache}", "solver.method" = "{method}" }}
+[output]
+variables = ["track.probe.rail_at_sleeper.z", "track.probe.sleeper.z", \
+"track.probe.sleeper.az", "track.probe.soil_surface.z"]
+mat = false
+progress = false
+"""
+
+
+@pytest.fixture(scope="module")
+def coupled_runs(tmp_path_factory, vehicle_fmu, track_fmu, track_cache_root):
+    """The 20-bay stiff case with the default irregularity, 0.04 s at 0.1 ms: co-simulation
+    with 'direct' and with 'modal', and the unreduced reference with the same 0.1 ms step."""
+    from railcosim_orchestrator.api import run_case
+    from railcosim_orchestrator.case import load_case
+
+    from railcosim.reference import load_reference_case, solve_unreduced
+    from railcosim.reference.unreduced import UnreducedSettings
+
+    folder = tmp_path_factory.mktemp("direct_coupled")
+    runs = {}
+    for method in ("direct", "modal"):
+        path = Path(folder) / f"{method}.toml"
+        path.write_text(CASE.format(vehicle=Path(vehicle_fmu).as_posix(),
+                                    track=Path(track_fmu).as_posix(), method=method,
+                                    cache=(track_cache_root / "modal").as_posix()))
+        runs[method] = run_case(load_case(path), output_dir=path.with_suffix(""))
+    runs["unreduced"] = solve_unreduced(load_reference_case(path), UnreducedSettings(step=H),
+                                        write_mat=False)
+    return runs
+
+
+FORCES = ("vehicle.contact[1].force", "vehicle.contact[2].force")
+DISPLACEMENTS = ("track.probe.rail_at_sleeper.z", "track.probe.sleeper.z",
+                 "track.probe.soil_surface.z")
+
+
+# slow: two co-simulations and a reference run (about 6 s CPU, one modal reduction of 20 bays)
+@pytest.mark.slow
+def test_a_direct_coupled_run_equals_the_unreduced_reference(coupled_runs):
+    """Differences after a 10 ms lead-in, max |a - b| / max |b| over the common output times
+    (measured, 20 bays, under load): direct - unreduced: forces 2.5e-4, rail, sleeper and
+    soil displacement 2-2.5e-5, sleeper acceleration 7.8e-3, summary quantities within
+    3.4e-4; modal - unreduced: forces 1.5-1.6e-2, displacements 1.9-8.4e-4, peak force
+    -4.0e-3. Asserted with margins of 4-8 (the master's step rejections vary the
+    co-simulation's steps), and that direct is at least 10 times closer to the reference
+    than modal in the forces and the rail displacement."""
+    from railcosim.reference.metrics import relative_differences, series_error, summary
+
+    direct, modal, reference = (coupled_runs[m] for m in ("direct", "modal", "unreduced"))
+    lead_in = 0.01
+    for name in FORCES:
+        error = series_error(direct, reference, name, lead_in)
+        assert error <= 2e-3, (name, error)
+        assert 10 * error <= series_error(modal, reference, name, lead_in) <= 0.05, name
+    for name in DISPLACEMENTS:
+        assert series_error(direct, reference, name, lead_in) <= 2e-4, name
+        assert series_error(modal, reference, name, lead_in) <= 4e-3, name
+    rail = DISPLACEMENTS[0]
+    assert 10 * series_error(direct, reference, rail, lead_in) <= \
+        series_error(modal, reference, rail, lead_in)
+    assert series_error(direct, reference, "track.probe.sleeper.az", lead_in) <= 0.05
+    differences = relative_differences(summary(direct, lead_in=lead_in),
+                                       summary(reference, lead_in=lead_in))
+    for name in ("peak_force", "rms_force[1]", "rms_force[2]", "peak_rail_displacement"):
+        assert abs(differences[name]) <= 2e-3, (name, differences[name])
+    modal_peak = relative_differences(summary(modal, lead_in=lead_in),
+                                      summary(reference, lead_in=lead_in))["peak_force"]
+    assert abs(modal_peak) <= 0.02
