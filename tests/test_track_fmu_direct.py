@@ -301,3 +301,105 @@ def test_a_direct_coupled_run_equals_the_unreduced_reference(coupled_runs):
     modal_peak = relative_differences(summary(modal, lead_in=lead_in),
                                       summary(reference, lead_in=lead_in))["peak_force"]
     assert abs(modal_peak) <= 0.02
+
+
+# -- the command line ----------------------------------------------------------------------
+def test_railcosim_run_takes_the_method_from_the_case_file(tmp_path, paper_fmu_dir,
+                                                           rigid16_case, track_cache_root,
+                                                           monkeypatch):
+    """``railcosim run FILE`` with ``"solver.method" = "direct"`` under the track's
+    parameters (the 16-bay rigid-base case, 10 ms): it runs, the case as run keeps the
+    method, and the rail above the probe sleeper starts at the static deflection of the
+    unreduced FE model under the wheels' start forces (an independent sparse solve,
+    reference/unreduced.py; relative 1e-12: the same K u = f by another factorisation).
+    The contact forces follow the unreduced reference within 2e-3 of their peak (measured
+    1.3-2.0e-4; the same case with 'modal': 1.7-2.0e-2), so the run was the direct one."""
+    from click.testing import CliRunner
+    from railcosim_fmus.track_ground.fmu_parameters import model_parameters as parameters
+
+    from railcosim.cli import main
+    from railcosim.reference import load_reference_case, solve_unreduced
+    from railcosim.reference.metrics import series_error
+    from railcosim.reference.unreduced import UnreducedSettings, static_rail_deflection
+    from railcosim.study.simulate import load_run_output
+
+    monkeypatch.setenv("RAILCOSIM_CACHE_DIR", str(track_cache_root))
+    case = tmp_path / "direct16.toml"
+    case.write_text(rigid16_case(0.01) + '"solver.method" = "direct"\n')
+    out = tmp_path / "out"
+    result = CliRunner().invoke(main, ["run", str(case), "-o", str(out), "--settle-time", "0",
+                                       "--fmu-dir", str(paper_fmu_dir), "--no-progress"])
+    assert result.exit_code == 0, f"{result.output}\n{result.exception!r}"
+    run = load_run_output(out)
+    assert run.case.track_method == "direct"
+    assert run.summary.to_dict()["run"]["steps"] == 100
+    x0 = [run.result[f"vehicle.contact[{i}].x"][0] for i in (1, 2)]
+    f0 = [run.result[f"vehicle.contact[{i}].force"][0] for i in (1, 2)]
+    params, _ = parameters({"subsoil": "rigid", "bays": 16})
+    static = static_rail_deflection(assemble(params), np.array(x0), np.array(f0),
+                                    np.array([params.sleeper_position(8)]))
+    z0 = run[run.variables.rail_displacement][0]
+    assert z0 == pytest.approx(static.rail[0], rel=1e-12) and z0 > 1e-5  # 4 m from wheel 1
+    reference = solve_unreduced(load_reference_case(out / "case.toml"),
+                                UnreducedSettings(step=H), write_mat=False)
+    for i in (1, 2):
+        name = f"vehicle.contact[{i}].force"
+        assert series_error(run.result, reference, name) <= 2e-3, name
+
+
+def test_track_cache_has_nothing_to_do_for_the_time_domain_methods(tmp_path):
+    from click.testing import CliRunner
+
+    from railcosim.cli import main
+
+    for method in ("direct", "segments"):
+        result = CliRunner().invoke(main, ["track-cache", "--bays", "1000", "--subsoil",
+                                           "soft", "--set", f"solver.method={method}",
+                                           "--cache-dir", str(tmp_path)])
+        assert result.exit_code == 0, result.output
+        assert f"solver.method = {method}:" in result.output and "nothing to cache" in \
+            result.output
+    assert list(tmp_path.iterdir()) == []
+    bad = CliRunner().invoke(main, ["track-cache", "--set", "solver.method=fast",
+                                    "--cache-dir", str(tmp_path)])
+    assert bad.exit_code == 1 and "must be one of modal, direct, segments" in bad.output
+
+
+def test_receptance_of_the_direct_and_segments_methods(tmp_path):
+    """``--method direct`` writes the unreduced FE receptance (the same numbers as
+    ``unreduced``); ``--method segments`` that of the soil-reduced system, which stays
+    within 0.5 % of it to 600 Hz on 12 stiff bays (measured 4e-4 with the default
+    segments settings)."""
+    from click.testing import CliRunner
+
+    from railcosim.cli import main
+
+    result = CliRunner().invoke(main, ["receptance", "--subsoil", "stiff", "--bays", "12",
+                                       "--fmin", "10", "--fmax", "600", "--df", "20",
+                                       "--method", "direct", "--method", "unreduced",
+                                       "--method", "segments", "-o", str(tmp_path)])
+    assert result.exit_code == 0, result.output
+
+    def read(method: str) -> np.ndarray:
+        data = np.loadtxt(tmp_path / f"stiff_point_sleeper6_{method}.csv", delimiter=",",
+                          skiprows=2)
+        return data[:, 1] + 1j * data[:, 2]
+
+    direct = read("direct")
+    np.testing.assert_array_equal(direct, read("unreduced"))
+    assert np.max(np.abs(read("segments") - direct) / np.abs(direct)) < 5e-3
+    assert len(list(tmp_path.iterdir())) == 9  # 3 point pairs x 3 methods
+
+
+def test_the_long_builtin_case_is_a_direct_run_clear_of_the_track_ends(paper_fmu_dir):
+    """long-stiff: 300 bays, 'direct'; the case loads (no model is built to read it), the
+    wheels stay on the irregularity profile and 85 m or more from either track end."""
+    from railcosim.config import load_run_case
+
+    case = load_run_case("long-stiff", fmu_dir=paper_fmu_dir)
+    problem = case.problem
+    assert case.track_method == "direct" and problem.track.mesh.bays == 300
+    start = problem.wheel_positions(problem.start_time)
+    end = problem.wheel_positions(problem.stop_time)
+    length = problem.track.track_length
+    assert min(start) >= 85.0 and max(end) <= length - 85.0
