@@ -209,6 +209,9 @@ def test_the_method_parameters_are_fmu_parameters_and_case_entries():
     assert chosen["solver.method"] == "direct" and "modal, direct, segments" in \
         comments["solver.method"]
     assert {s.name for s in METHOD_FIELDS} <= set(chosen)
+    docs = (Path(__file__).resolve().parents[1] / "docs" / "track_fmu.md").read_text()
+    for spec in METHOD_FIELDS:
+        assert f"| `{spec.name}` |" in docs, spec.name
 
 
 # -- the coupled run -----------------------------------------------------------------------
@@ -392,8 +395,9 @@ def test_receptance_of_the_direct_and_segments_methods(tmp_path):
 
 
 def test_the_long_builtin_case_is_a_direct_run_clear_of_the_track_ends(paper_fmu_dir):
-    """long-stiff: 300 bays, 'direct'; the case loads (no model is built to read it), the
-    wheels stay on the irregularity profile and 85 m or more from either track end."""
+    """long-stiff: 300 bays, 'direct'; the case loads (no model is built to read it, and the
+    loader checks that the wheels stay on the irregularity profile), the wheels stay 50 m or
+    more from either track end and pass the probe sleeper."""
     from railcosim.config import load_run_case
 
     case = load_run_case("long-stiff", fmu_dir=paper_fmu_dir)
@@ -402,4 +406,6 @@ def test_the_long_builtin_case_is_a_direct_run_clear_of_the_track_ends(paper_fmu
     start = problem.wheel_positions(problem.start_time)
     end = problem.wheel_positions(problem.stop_time)
     length = problem.track.track_length
-    assert min(start) >= 85.0 and max(end) <= length - 85.0
+    assert min(start) >= 50.0 and max(end) <= length - 50.0
+    x_probe = problem.track.sleeper_position(problem.probes.sleeper)
+    assert max(start) < x_probe < min(end)

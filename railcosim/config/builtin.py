@@ -135,15 +135,16 @@ def _defect_case(name: str) -> dict[str, Any]:
 
 # Long track (issue 14, docs/track_fmu.md "Methods"): 300 bays (195 m) on the paper's stiff
 # ground, integrated in time on the unreduced FE model (solver.method 'direct'; a modal
-# reduction of 300 bays would take 25-55 min and 14-23 GB). The bogie runs in the middle, far
-# from both ends: wheel 1 from 95.0023 m (wheel 2 from 92.1023 m) for 0.2 s to 106.1 m,
-# passing the probe sleeper 155 (100.425 m) at 0.098 s and 0.150 s; the default irregularity
-# profile (0-80 m) is laid from x = 85 m (irregularity_offset -85 m: 7.1-21.1 m of profile).
+# reduction of 300 bays would take about an hour and 14-23 GB). The bogie runs 57-71 m from
+# the start and 124 m or more from the end, over the default irregularity (0-80 m, no offset:
+# the track FMU's start positions before the master sets any lie on it too): wheel 1 from
+# 60.0023 m (wheel 2 from 57.1023 m) for 0.2 s to 71.1 m, passing the probe sleeper 101
+# (65.325 m) at 0.096 s and 0.148 s.
 LONG_CASES: dict[str, str] = {
-    "long-stiff": "X2000 bogie at 200 km/h in the middle of a 300-bay (195 m) track on the "
-                  "paper's stiff subsoil, unreduced FE model integrated in time "
-                  "(solver.method 'direct'), default irregularity from x = 85 m, probes at "
-                  "sleeper 155, 0.2 s",
+    "long-stiff": "X2000 bogie at 200 km/h on a 300-bay (195 m) track on the paper's stiff "
+                  "subsoil, 57-71 m from its start, unreduced FE model integrated in time "
+                  "(solver.method 'direct'), default irregularity, probes at sleeper 101, "
+                  "0.2 s",
 }
 """Built-in long-track case name -> what it is."""
 
@@ -152,9 +153,9 @@ _LONG: dict[str, Any] = {
     "fmu": [
         {"name": "track", "parameters": {
             "subsoil": "stiff", "bays": 300, "solver.method": "direct",
-            "irregularity": "default", "irregularity_offset": -85.0,
-            "probe_sleeper": 155, "probe_rail_x": 100.75, "probe_soil_x": 100.425}},
-        {"name": "vehicle", "parameters": {"first_wheel_position": 95.0023}},
+            "irregularity": "default",
+            "probe_sleeper": 101, "probe_rail_x": 65.65, "probe_soil_x": 65.325}},
+        {"name": "vehicle", "parameters": {"first_wheel_position": 60.0023}},
     ],
 }
 BUILTIN_CASES.update(LONG_CASES)
