@@ -334,7 +334,7 @@ def test_fmu_steps_equal_the_pure_model(track_fmu, ci_track):
     values, params, _, model = ci_track("stiff")
     # the FMU's probes (rail above sleeper 15, then probe_rail_x; sleeper, ballast, soil): the
     # same stacked rows give the same round-off
-    probes = _Probes(params, model, values).request()
+    probes = _Probes(params, model.probe_x.get("soil_surface"), values).request()
     assert np.allclose(probes["rail"], [params.sleeper_position(15), 9.75])
     track_model = MovingLoadTrack(model, probes=probes)
     x, force = varying_inputs(0)

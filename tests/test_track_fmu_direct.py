@@ -33,7 +33,7 @@ from railcosim_fmus.track_ground.fmu_parameters import (
     parameter_problems,
 )
 
-from railcosim.config.schema import track_entry, track_problems
+from railcosim.config.schema import flatten_parameters, track_entry, track_problems
 
 H = 1e-4
 SPEED = 55.5
@@ -209,6 +209,9 @@ def test_the_method_parameters_are_fmu_parameters_and_case_entries():
     assert chosen["solver.method"] == "direct" and "modal, direct, segments" in \
         comments["solver.method"]
     assert {s.name for s in METHOD_FIELDS} <= set(chosen)
+    # a case may give them as nested tables too
+    assert flatten_parameters({"solver": {"method": "segments"}, "segments": {
+        "cutoff": 300.0}}) == {"solver.method": "segments", "segments.cutoff": 300.0}
     docs = (Path(__file__).resolve().parents[1] / "docs" / "track_fmu.md").read_text()
     for spec in METHOD_FIELDS:
         assert f"| `{spec.name}` |" in docs, spec.name

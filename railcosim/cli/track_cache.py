@@ -30,8 +30,8 @@ def _parse_settings(settings: tuple[str, ...]) -> dict[str, object]:
             raise click.BadParameter(f"{item!r}: expected NAME=VALUE", param_hint="--set")
         if name not in model_keys:
             raise click.BadParameter(
-                f"{name!r} is not a parameter of the track's model; choose from "
-                f"{', '.join(k for k in model_keys if k not in ('subsoil', 'bays'))}",
+                f"{name!r} is not a parameter of the modal model or of the method; choose "
+                f"from {', '.join(k for k in model_keys if k not in ('subsoil', 'bays'))}",
                 param_hint="--set")
         if kinds[name] == "String":
             values[name] = text
