@@ -38,8 +38,10 @@ nonzero on the few rail dofs of the elements under the contacts, hence
 one solve for the state's free response u* per step, and the unit responses K_eff^-1 e_j of
 the rail dofs j, which change only when a contact enters a new rail element and are kept
 (least recently used, per step size). Everything a master's repeated passes of one step
-share is cached: the free response on (the state object, h), the contacts' columns on
-(x+, h); a repeated pass costs one (n, 4 P) product and the end state (O(n P)).
+share is cached: the free response on (the state object, h), the stacked columns on (the
+set of rail dofs under the contacts, h). A new step whose contacts stay in their elements
+costs the one solve and no column work; a repeated pass solves nothing: one (n, 4 P) product
+and the end state (O(n P)).
 
 The rail outputs are exactly affine in the end forces: rail_z = N(x+) u+ and rail_vz =
 N(x+) u'+ + v N'(x+) u+ (v the contact's speed over the step), with u'+ = u'_p + gamma /
@@ -71,15 +73,16 @@ from .parameters import ParameterError
 from .rail import locate_on_rail, rail_shear_ratios
 from .supports import solve_lcp, support_gap_operator
 
-__all__ = ["DirectSettings", "DirectState", "DirectTrack", "generalised_alpha"]
+__all__ = ["DirectSettings", "DirectState", "DirectTrack", "generalised_alpha", "factorise"]
 
 _OPERATOR_CACHE_SIZE = 4
 """Step sizes whose factorisation is kept (a master may halve a step and come back)."""
 _MIN_COLUMNS = 64
 """Unit-load responses K_eff^-1 e_j kept per step size, at least (more when one step's
 contacts need more: 2 per contact are new whenever it enters a rail element)."""
-_CONTACT_CACHE_SIZE = 8
-"""Contact position sets whose columns are kept (a step needs one; more cover rollbacks)."""
+_CONTACT_CACHE_SIZE = 4
+"""Sets of rail dofs under the contacts whose stacked columns are kept (a step needs one;
+more cover rollbacks and a contact entering a new element)."""
 _FREE_CACHE_SIZE = 4
 """States whose free response is kept."""
 
@@ -91,16 +94,20 @@ class DirectSettings:
     Attributes:
         dissipation: rho_infinity, the spectral radius of the generalised-alpha method at
             infinite frequency (Chung & Hulbert 1993), in [0, 1]. 1 is the trapezoidal rule
-            (Newmark's average acceleration), no numerical damping; smaller values damp the
-            modes above about 1 / (2 h) that the moving load's kinks excite but the step does
-            not resolve, keeping second order.
+            (Newmark's average acceleration), no numerical damping, the rule of the unreduced
+            reference (railcosim.reference.unreduced); smaller values damp the modes above
+            about 1 / (2 h), second order kept. Default 1: on a moving load over the 30-bay
+            stiff track at h = 1e-4 s, 0.9 and 0.8 leave the sleeper acceleration's peak error
+            as it is (-1.8 to -2.0 % against h = 1e-5 s) and raise its RMS error (7.1 % at 1,
+            7.5 % at 0.8; docs/track_direct.md, "Numerical dissipation").
     """
 
     dissipation: float = param(
         1.0, unit="1",
         doc="Spectral radius at infinite frequency of the generalised-alpha integrator "
             "(1: trapezoidal rule, no numerical damping; 0: the most)",
-        source="Chung & Hulbert 1993, J. Appl. Mech. 60:371-375")
+        source="Chung & Hulbert 1993, J. Appl. Mech. 60:371-375; 1: the smallest sleeper "
+               "acceleration error of a moving load at 1e-4 s (docs/track_direct.md)")
 
     def __post_init__(self) -> None:
         value = self.dissipation
@@ -112,12 +119,26 @@ class DirectSettings:
 
 def generalised_alpha(rho: float) -> tuple[float, float, float, float]:
     """(alpha_m, alpha_f, gamma, beta) of the generalised-alpha method for the spectral
-    radius ``rho`` at infinite frequency (Chung & Hulbert 1993, Eqs. 25 and 17)."""
+    radius ``rho`` at infinite frequency (Chung & Hulbert 1993)."""
     alpha_m = (2.0 * rho - 1.0) / (rho + 1.0)
     alpha_f = rho / (rho + 1.0)
     gamma = 0.5 - alpha_m + alpha_f
     beta = 0.25 * (1.0 - alpha_m + alpha_f) ** 2
     return alpha_m, alpha_f, gamma, beta
+
+
+def factorise(matrix: sp.spmatrix) -> sla.SuperLU:
+    """Sparse LU of a symmetric positive-definite matrix (K, K_eff): minimum degree on
+    A^T + A with diagonal pivots (in effect a Cholesky ordering; on the 1000-bay stiff track
+    K_eff's factors have 5.2 M entries against 8.1 M with the MMD_ATA ordering and partial
+    pivoting, and K's 5.2 M against 48 M with MMD_AT_PLUS_A and partial pivoting). Falls back
+    to MMD_ATA with partial pivoting if a diagonal pivot is zero."""
+    matrix = sp.csc_matrix(matrix)
+    try:
+        return sla.splu(matrix, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                        options={"SymmetricMode": True})
+    except RuntimeError:
+        return sla.splu(matrix, permc_spec="MMD_ATA")
 
 
 def _freeze(array: np.ndarray) -> np.ndarray:
@@ -208,7 +229,18 @@ class _StepOperator:
         self.velocity_gain = gamma / (beta * h)  # d u'+ / d u+
         self.acceleration_gain = 1.0 / (beta * h * h)  # d u''+ / d u+
         effective = (track.K + self.c_damping * track.C + self.c_mass * track.M).tocsc()
-        self.lu = sla.splu(effective, permc_spec="MMD_ATA")
+        self.lu = factorise(effective)
+        # the state's part of the right-hand side, b = B_u u + B_v u' + B_a u'' + q f with
+        # q = alpha_f / (1 - alpha_f): the predictors expanded (three products, not five)
+        M, C, K = track.M, track.C, track.K
+        q = af / (1.0 - af)
+        self.load_gain = q
+        curvature = h * h * (0.5 - beta)
+        self.history = tuple(sp.csr_matrix(A) for A in (
+            self.c_mass * M + self.c_damping * C - q * K,
+            (h * self.c_mass) * M + (h * self.c_damping - 1.0 - q) * C,
+            (curvature * self.c_mass - am / (1.0 - af)) * M
+            + (curvature * self.c_damping - h * (1.0 - gamma)) * C))
         self.columns: OrderedDict[int, np.ndarray] = OrderedDict()
         self.capacity = _MIN_COLUMNS
         self.solves = 0
@@ -332,7 +364,8 @@ class DirectTrack:
         self._operators: OrderedDict[float, _StepOperator] = OrderedDict()
         self._static_lu: sla.SuperLU | None = None
         self._static_support: tuple[np.ndarray, np.ndarray] | None = None
-        self._contacts: OrderedDict[tuple[bytes, float], _Contacts] = OrderedDict()
+        self._blocks: OrderedDict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = \
+            OrderedDict()
         self._free: OrderedDict[tuple[int, float], _Free] = OrderedDict()
         self._rows_cache: OrderedDict[bytes, _RailRows] = OrderedDict()
         self._active: dict[tuple[bytes, float], np.ndarray] = {}
@@ -408,27 +441,28 @@ class DirectTrack:
         return op
 
     def _contacts_at(self, x: np.ndarray, op: _StepOperator) -> _Contacts:
-        key = (np.asarray(x, dtype=float).tobytes(), op.h)
-        if self.reuse:
-            found = self._contacts.get(key)
-            if found is not None and self._operators.get(op.h) is op:
-                self._contacts.move_to_end(key)
-                return found
         rows = self._located(x)
-        if self.reuse:
-            solved = op.unit_responses(rows.columns, self._n)
+        # the stacked columns depend on the set of rail dofs only, which stays the same while
+        # no contact enters a new element (28 steps in 29 at 200 km/h and 1e-4 s)
+        key = (rows.columns.tobytes(), op.h)
+        block = self._blocks.get(key) if self.reuse else None
+        if block is None:
+            if self.reuse:
+                solved = op.unit_responses(rows.columns, self._n)
+            else:
+                unit = np.zeros((self._n, rows.columns.size))
+                unit[rows.columns, np.arange(rows.columns.size)] = 1.0
+                solved = op.solve(unit)
+            closure = (self.gap_rows @ solved if self.gap_rows is not None
+                       else np.zeros((0, rows.columns.size)))
+            block = (_freeze(solved), _freeze(np.asarray(closure)))
+            if self.reuse:
+                self._blocks[key] = block
+                if len(self._blocks) > _CONTACT_CACHE_SIZE:
+                    self._blocks.popitem(last=False)
         else:
-            unit = np.zeros((self._n, rows.columns.size))
-            unit[rows.columns, np.arange(rows.columns.size)] = 1.0
-            solved = op.solve(unit)
-        closure = (self.gap_rows @ solved if self.gap_rows is not None
-                   else np.zeros((0, rows.columns.size)))
-        found = _Contacts(rows, _freeze(solved), _freeze(np.asarray(closure)))
-        if self.reuse:
-            self._contacts[key] = found
-            if len(self._contacts) > _CONTACT_CACHE_SIZE:
-                self._contacts.popitem(last=False)
-        return found
+            self._blocks.move_to_end(key)
+        return _Contacts(rows, *block)
 
     def _free_response(self, state: DirectState, op: _StepOperator) -> _Free:
         key = (id(state), op.h)
@@ -437,18 +471,19 @@ class DirectTrack:
             if found is not None and found.state is state and state.frozen:
                 self._free.move_to_end(key)
                 return found
-        am, af, gamma, beta = self.scheme
+        _, af, gamma, beta = self.scheme
         h = op.h
         u, v, a = state.u, state.v, state.a
         u_pred = u + h * v + (h * h * (0.5 - beta)) * a
         v_pred = v + (h * (1.0 - gamma)) * a
-        rhs = self.M @ (op.c_mass * u_pred - (am / (1.0 - af)) * a) + \
-            self.C @ (op.c_damping * u_pred - v_pred)
+        B_u, B_v, B_a = op.history
+        rhs = B_u @ u + B_v @ v + B_a @ a
         if af != 0.0:
-            load = self.rail_load(state.x, state.force)
+            # the start load: the equilibrium at the start enters with alpha_f
+            rows = self._located(state.x)
+            rhs[rows.columns] += op.load_gain * (rows.spread @ state.force)
             if self.gap_rows is not None and state.support_force.size:
-                load = load - self.gap_rows.T @ state.support_force
-            rhs = rhs + (af / (1.0 - af)) * (load - self.K @ u - self.C @ v)
+                rhs -= op.load_gain * (self.gap_rows.T @ state.support_force)
         found = _Free(state, _freeze(op.solve(rhs)), _freeze(u_pred), _freeze(v_pred))
         if self.reuse and state.frozen:
             self._free[key] = found
@@ -494,7 +529,7 @@ class DirectTrack:
         if not np.all(np.isfinite(force)):
             raise ValueError(f"contact forces must be finite, got {force.tolist()}")
         if self._static_lu is None:
-            self._static_lu = sla.splu(self.K.tocsc(), permc_spec="MMD_ATA")
+            self._static_lu = factorise(self.K.tocsc())
         u = self._static_lu.solve(self.rail_load(x, force))
         support = np.zeros(0)
         if self.gap_rows is not None:
@@ -536,10 +571,10 @@ class DirectTrack:
             trial = self.gap_rows @ free.u + contacts.closure @ load
             support = solve_lcp(op.support_compliance, self.gap - trial)
             u = u - op.support_columns @ support
-            if self.reuse:
-                self._active[(contacts.rows.x.tobytes(), h)] = _freeze(support > 0)
-                while len(self._active) > _CONTACT_CACHE_SIZE:
-                    self._active.pop(next(iter(self._active)))
+            # the supports closed at the end of this step, for ``compliance``
+            self._active[(contacts.rows.x.tobytes(), h)] = _freeze(support > 0)
+            while len(self._active) > _CONTACT_CACHE_SIZE:
+                self._active.pop(next(iter(self._active)))
         a = op.acceleration_gain * (u - free.u_pred)
         v = free.v_pred + op.velocity_gain * (u - free.u_pred)
         new = DirectState(u=u, v=v, a=a, x=contacts.rows.x, force=force_end.copy(),
