@@ -32,6 +32,7 @@ from railcosim_fmus.track_ground.fmu_parameters import (
     model_parameters,
     parameter_problems,
 )
+from railcosim_fmus.track_ground.segments import SegmentSettings, reduce_segments
 
 from railcosim.config.schema import flatten_parameters, track_entry, track_problems
 
@@ -71,14 +72,19 @@ def _outputs(core: TrackFmuCore) -> list[float]:
                                           for v in out.probes[name])]
 
 
-def test_direct_in_the_fmu_core_is_direct_track_itself():
+@pytest.mark.parametrize("method", ["direct", "segments"])
+def test_the_fmu_core_is_direct_track_itself(method):
     """The core's outputs, probes and step Jacobian equal those of a DirectTrack built here
-    on the same assembled system with the probe points of the FMU's parameters (the soil
-    probe interpolated between the two surface nodes around probe_soil_x): bit for bit."""
-    core = _core()
+    on the same system (assembled; for 'segments' then reduced with the default
+    SegmentSettings) with the probe points of the FMU's parameters (the soil probe
+    interpolated between the two surface nodes around probe_soil_x): bit for bit."""
+    core = _core(method)
     assert core.exit_initialisation() is None
     params, _ = model_parameters({k: VALUES[k] for k in ("subsoil", "bays")})
     system = assemble(params)
+    if method == "segments":
+        system = reduce_segments(system, SegmentSettings())
+        assert system.n_dofs < 1218
     soil_x, _ = system.soil_surface()
     nodes, weights = linear_interpolation(soil_x, VALUES["probe_soil_x"])
     k = VALUES["probe_sleeper"] - 1
@@ -142,7 +148,8 @@ def test_snapshots_restore_the_direct_track_bit_exactly():
 
 def test_direct_needs_no_modal_cache_and_logs_its_method(tmp_path):
     """'direct' writes nothing to the cache folder and says at initialisation which method
-    ran and what it cost; 'modal' counts its complex modes in dof_count."""
+    ran and what it cost; 'modal' stores its model there and counts its complex modes in
+    dof_count."""
     lines: list[str] = []
     core = _core(log=lines.append, cache_directory=str(tmp_path))
     assert core.exit_initialisation() is None
@@ -150,6 +157,14 @@ def test_direct_needs_no_modal_cache_and_logs_its_method(tmp_path):
     assert len(lines) == 1 and lines[0].startswith("solver.method = direct: FE model of 16 "
                                                    "bays assembled (1218 dofs, no reduction)")
     assert " s CPU)" in lines[0] and "no modal cache" in lines[0]
+    lines.clear()  # 'modal' on a rigid base (77 modes, reduced in 0.1 s) writes its file
+    modal = _core("modal", log=lines.append, cache_directory=str(tmp_path), subsoil="rigid")
+    assert modal.exit_initialisation() is None
+    table = {spec.name: getter for spec, getter, _ in modal.variables()}
+    (stored,) = tmp_path.glob("*.npz")
+    assert lines[-1].startswith("solver.method = modal: modal track-ground model (16 bays, ")
+    assert str(stored) in lines[-1]
+    assert table["dof_count"]() == table["mode_count"]() == modal.setup().track.model.n_modes
 
 
 def test_bad_method_values_are_named_with_what_is_allowed():
