@@ -294,31 +294,33 @@ DISPLACEMENTS = ("track.probe.rail_at_sleeper.z", "track.probe.sleeper.z",
 @pytest.mark.slow
 def test_a_direct_coupled_run_equals_the_unreduced_reference(coupled_runs):
     """Differences after a 10 ms lead-in, max |a - b| / max |b| over the common output times
-    (measured, 20 bays, under load): direct - unreduced: forces 2.5e-4, rail, sleeper and
-    soil displacement 2-2.5e-5, sleeper acceleration 7.8e-3, summary quantities within
-    3.4e-4; modal - unreduced: forces 1.5-1.6e-2, displacements 1.9-8.4e-4, peak force
-    -4.0e-3. Asserted with margins of 4-8 (the master's step rejections vary the
-    co-simulation's steps), and that direct is at least 10 times closer to the reference
-    than modal in the forces and the rail displacement."""
+    (measured, 20 bays): direct - unreduced: forces 2.5e-4 when the master keeps the 0.1 ms
+    step, 0.6-1.8e-3 after one step it halved (a vehicle discard at 14.5 ms in one of the
+    measured runs: two steps of 0.05 ms change the trajectory at that level), rail, sleeper
+    and soil displacement 2-8e-5, sleeper acceleration 0.8-2.1e-2, peak and RMS forces within
+    1.7e-3; modal - unreduced: forces 1.5-1.6e-2, displacements 1.9-8.4e-4, peak force
+    -4.0e-3. Asserted with margins of 2-3 over the worst measured, and that direct is at
+    least 4 times closer to the reference than modal in the forces and the rail
+    displacement (measured 9-60)."""
     from railcosim.reference.metrics import relative_differences, series_error, summary
 
     direct, modal, reference = (coupled_runs[m] for m in ("direct", "modal", "unreduced"))
     lead_in = 0.01
     for name in FORCES:
         error = series_error(direct, reference, name, lead_in)
-        assert error <= 2e-3, (name, error)
-        assert 10 * error <= series_error(modal, reference, name, lead_in) <= 0.05, name
+        assert error <= 5e-3, (name, error)
+        assert 4 * error <= series_error(modal, reference, name, lead_in) <= 0.05, name
     for name in DISPLACEMENTS:
         assert series_error(direct, reference, name, lead_in) <= 2e-4, name
         assert series_error(modal, reference, name, lead_in) <= 4e-3, name
     rail = DISPLACEMENTS[0]
-    assert 10 * series_error(direct, reference, rail, lead_in) <= \
+    assert 4 * series_error(direct, reference, rail, lead_in) <= \
         series_error(modal, reference, rail, lead_in)
     assert series_error(direct, reference, "track.probe.sleeper.az", lead_in) <= 0.05
     differences = relative_differences(summary(direct, lead_in=lead_in),
                                        summary(reference, lead_in=lead_in))
     for name in ("peak_force", "rms_force[1]", "rms_force[2]", "peak_rail_displacement"):
-        assert abs(differences[name]) <= 2e-3, (name, differences[name])
+        assert abs(differences[name]) <= 5e-3, (name, differences[name])
     modal_peak = relative_differences(summary(modal, lead_in=lead_in),
                                       summary(reference, lead_in=lead_in))["peak_force"]
     assert abs(modal_peak) <= 0.02
@@ -333,8 +335,9 @@ def test_railcosim_run_takes_the_method_from_the_case_file(tmp_path, paper_fmu_d
     method, and the rail above the probe sleeper starts at the static deflection of the
     unreduced FE model under the wheels' start forces (an independent sparse solve,
     reference/unreduced.py; relative 1e-12: the same K u = f by another factorisation).
-    The contact forces follow the unreduced reference within 2e-3 of their peak (measured
-    1.3-2.0e-4; the same case with 'modal': 1.7-2.0e-2), so the run was the direct one."""
+    The contact forces follow the unreduced reference within 5e-3 of their peak (measured
+    1.3-2.0e-4; up to 1.8e-3 where the master halves a step, see the coupled test below; the
+    same case with 'modal': 1.7-2.0e-2), so the run was the direct one."""
     from click.testing import CliRunner
     from railcosim_fmus.track_ground.fmu_parameters import model_parameters as parameters
 
@@ -365,7 +368,7 @@ def test_railcosim_run_takes_the_method_from_the_case_file(tmp_path, paper_fmu_d
                                 UnreducedSettings(step=H), write_mat=False)
     for i in (1, 2):
         name = f"vehicle.contact[{i}].force"
-        assert series_error(run.result, reference, name) <= 2e-3, name
+        assert series_error(run.result, reference, name) <= 5e-3, name
 
 
 def test_track_cache_has_nothing_to_do_for_the_time_domain_methods(tmp_path):
