@@ -387,7 +387,8 @@ class TrackFmuCore:
         contact_count: number of wheel-rail contacts (inputs/outputs contact[1..n]).
         default_profile: CSV file used for ``irregularity = 'default'`` (the FMU passes the
             copy in its resources).
-        log: receives informational messages (model loaded or reduced, where, how long).
+        log: receives informational messages (the method, the model prepared: loaded, reduced
+            or assembled, where, how long).
     """
 
     def __init__(self, contact_count: int = DEFAULT_CONTACT_COUNT, *,
