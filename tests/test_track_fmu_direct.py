@@ -72,13 +72,15 @@ def _outputs(core: TrackFmuCore) -> list[float]:
                                           for v in out.probes[name])]
 
 
-@pytest.mark.parametrize("method", ["direct", "segments"])
-def test_the_fmu_core_is_direct_track_itself(method):
+@pytest.mark.parametrize("method, scheme", [("direct", "radau"), ("direct", "trapezoidal"),
+                                            ("segments", "radau")])
+def test_the_fmu_core_is_direct_track_itself(method, scheme):
     """The core's outputs, probes and step Jacobian equal those of a DirectTrack built here
     on the same system (assembled; for 'segments' then reduced with the default
     SegmentSettings) with the probe points of the FMU's parameters (the soil probe
-    interpolated between the two surface nodes around probe_soil_x): bit for bit."""
-    core = _core(method)
+    interpolated between the two surface nodes around probe_soil_x) and the scheme of
+    ``direct.scheme``: bit for bit."""
+    core = _core(method, **{"direct.scheme": scheme})
     assert core.exit_initialisation() is None
     params, _ = model_parameters({k: VALUES[k] for k in ("subsoil", "bays")})
     system = assemble(params)
@@ -90,7 +92,7 @@ def test_the_fmu_core_is_direct_track_itself(method):
     k = VALUES["probe_sleeper"] - 1
     track = DirectTrack(system, {"sleeper": np.array([k]), "ballast_bottom": np.array([k]),
                                  "rail": np.array([params.sleeper_position(k + 1), 5.0]),
-                                 "soil_surface": nodes}, DirectSettings())
+                                 "soil_surface": nodes}, DirectSettings(scheme=scheme))
     force = np.array([core.input_value("force", i) for i in range(2)])
     state = track.static_state(START, force, speed=SPEED)
     table = {spec.name: getter for spec, getter, _ in core.variables()}
@@ -253,7 +255,8 @@ name = "track"
 path = "{track}"
 parameters = {{ subsoil = "stiff", bays = 20, probe_sleeper = 10, probe_rail_x = 6.5, \
 probe_soil_x = 6.175, initial_speed = 55.55555555555556, irregularity = "default", \
-cache_directory = "{cache}", "solver.method" = "{method}" }}
+cache_directory = "{cache}", "solver.method" = "{method}", \
+"direct.scheme" = "trapezoidal" }}
 [output]
 variables = ["track.probe.rail_at_sleeper.z", "track.probe.sleeper.z", \
 "track.probe.sleeper.az", "track.probe.soil_surface.z"]
@@ -265,7 +268,8 @@ progress = false
 @pytest.fixture(scope="module")
 def coupled_runs(tmp_path_factory, vehicle_fmu, track_fmu, track_cache_root):
     """The 20-bay stiff case with the default irregularity, 0.04 s at 0.1 ms: co-simulation
-    with 'direct' and with 'modal', and the unreduced reference with the same 0.1 ms step."""
+    with 'direct' (the trapezoidal rule, ``direct.scheme``, the reference's Newmark) and with
+    'modal', and the unreduced reference with the same 0.1 ms step."""
     from railcosim_orchestrator.api import run_case
     from railcosim_orchestrator.case import load_case
 
@@ -299,9 +303,11 @@ def test_a_direct_coupled_run_equals_the_unreduced_reference(coupled_runs):
     measured runs: two steps of 0.05 ms change the trajectory at that level), rail, sleeper
     and soil displacement 2-8e-5, sleeper acceleration 0.8-2.1e-2, peak and RMS forces within
     1.7e-3; modal - unreduced: forces 1.5-1.6e-2, displacements 1.9-8.4e-4, peak force
-    -4.0e-3. Asserted with margins of 2-3 over the worst measured, and that direct is at
-    least 4 times closer to the reference than modal in the forces and the rail
-    displacement (measured 9-60)."""
+    -4.0e-3, mostly the reference's own Newmark error at 0.1 ms (its forces are 1.45e-2 off
+    a 0.01 ms run, against which modal is within 3.8e-3). Asserted with margins of 2-3 over
+    the worst measured, and that direct is at least 4 times closer to the reference than
+    modal in the forces and the rail displacement (measured 9-60): the same
+    discretisation."""
     from railcosim.reference.metrics import relative_differences, series_error, summary
 
     direct, modal, reference = (coupled_runs[m] for m in ("direct", "modal", "unreduced"))
@@ -330,14 +336,17 @@ def test_a_direct_coupled_run_equals_the_unreduced_reference(coupled_runs):
 def test_railcosim_run_takes_the_method_from_the_case_file(tmp_path, paper_fmu_dir,
                                                            rigid16_case, track_cache_root,
                                                            monkeypatch):
-    """``railcosim run FILE`` with ``"solver.method" = "direct"`` under the track's
-    parameters (the 16-bay rigid-base case, 10 ms): it runs, the case as run keeps the
-    method, and the rail above the probe sleeper starts at the static deflection of the
+    """``railcosim run FILE`` with ``"solver.method" = "direct"`` and ``"direct.scheme" =
+    "trapezoidal"`` under the track's parameters (the 16-bay rigid-base case, 10 ms): it
+    runs, the case as run keeps the method, and the rail above the probe sleeper starts at
+    the static deflection of the
     unreduced FE model under the wheels' start forces (an independent sparse solve,
     reference/unreduced.py; relative 1e-12: the same K u = f by another factorisation).
     The contact forces follow the unreduced reference within 5e-3 of their peak (measured
     1.3-2.0e-4; up to 1.8e-3 where the master halves a step, see the coupled test below; the
-    same case with 'modal': 1.7-2.0e-2), so the run was the direct one."""
+    same case with 'modal': 1.7-2.0e-2; with the default scheme 'radau' about 1.3e-2, the
+    reference's own Newmark error), so the run was the direct one with the trapezoidal rule
+    (both case parameters reached the FMU)."""
     from click.testing import CliRunner
     from railcosim_fmus.track_ground.fmu_parameters import model_parameters as parameters
 
@@ -349,7 +358,8 @@ def test_railcosim_run_takes_the_method_from_the_case_file(tmp_path, paper_fmu_d
 
     monkeypatch.setenv("RAILCOSIM_CACHE_DIR", str(track_cache_root))
     case = tmp_path / "direct16.toml"
-    case.write_text(rigid16_case(0.01) + '"solver.method" = "direct"\n')
+    case.write_text(rigid16_case(0.01) + '"solver.method" = "direct"\n'
+                    '"direct.scheme" = "trapezoidal"\n')
     out = tmp_path / "out"
     result = CliRunner().invoke(main, ["run", str(case), "-o", str(out), "--settle-time", "0",
                                        "--fmu-dir", str(paper_fmu_dir), "--no-progress"])
