@@ -178,6 +178,8 @@ def test_bad_method_values_are_named_with_what_is_allowed():
         problems["solver.method"]
     assert "direct.dissipation = 2.0: must be a number in [0, 1]" in \
         problems["direct.dissipation"]
+    assert dict(parameter_problems({"direct.scheme": "euler"}))["direct.scheme"].startswith(
+        "direct.scheme = 'euler': must be one of trapezoidal, radau")
     cases = track_problems({"solver.method": "Direct", "segments.segment_bays": 0})
     assert {tuple(names) for names, _ in cases} == {("solver.method",),
                                                     ("segments.segment_bays",)}
