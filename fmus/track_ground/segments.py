@@ -1,5 +1,5 @@
 """Segmented Craig-Bampton reduction of the subsoil: a sparse reduced ``TrackSystem`` whose
-size and factorisation cost grow linearly with the track length.
+size and sparse factorisation grow linearly with the track length (block-local basis).
 
 The global reductions of ``modal.py`` end in dense eigen-solves whose cost grows as the cube
 of the track length. Here the soil is cut along the track into segments of
@@ -10,20 +10,24 @@ of the track length. Here the soil is cut along the track into segments of
   dofs the track touches (the surface under the ballast footprints), the soil dofs that carry
   boundary dashpots, and every soil dof on the vertical cut lines between segments;
 * the interior i of each segment is represented by its static constraint modes
-  psi = -K_ii^-1 K_ib (exact static response of the interior to its boundary) and its
+  psi = -K_ii^-1 K_ib (exact static response of the interior to its boundary), its
   fixed-interface normal modes K_ii phi = omega^2 M_ii phi below ``SegmentSettings.cutoff``,
-  optionally enriched by the interior's dynamic response to the soil surface at multiples of
-  the cut-off (``SegmentSettings.shifts``, moment matching as in ``modal.py``).
+  and the part psi does not give of the soil's exact response to the ballast loads at
+  ``SegmentSettings.shifts`` (multi-point rational Krylov moment matching, as ``modal.py``'s
+  soil shifts), compressed per segment.
 
 With V the block-local basis (identity on the kept dofs; psi and phi on each segment's
 interior rows), the reduced system is M_r = V^T M V, C_r = V^T C V, K_r = V^T K V: sparse,
 one dense block per segment coupled to its neighbours only through the cut lines, so that
-a sparse factorisation of K_eff = K_r + (2/h) C_r + (4/h^2) M_r costs O(segments). The
+the fill of a sparse factorisation of K_eff = K_r + (2/h) C_r + (4/h^2) M_r grows as the
+number of segments. The
 returned object is a ``TrackSystem`` with T_r = T V and the kept dofs' ``free_index``, so every
 observation operator, the unreduced receptance and a direct time stepper work unchanged.
 
-Identical segments (equal interior and coupling matrices, exactly, as on a uniform track
-away from its ends) share one reduction.
+Identical segments (equal interior and coupling matrices, exactly, as on a uniform track)
+share one constraint- and normal-mode reduction. The shifted responses are solved on the
+whole soil by default (``window_bays=0``): one sparse factorisation per shift, and each
+segment takes the loads whose response reaches it above ``shift_tolerance``.
 
 Pure numpy/scipy. Measurements: docs/track_segments.md.
 """
@@ -50,29 +54,63 @@ __all__ = ["SegmentSettings", "SegmentReduction", "reduce_segments", "segment_re
 class SegmentSettings:
     """Settings of the segmented Craig-Bampton reduction of the soil.
 
+    Defaults measured on the paper's 30-bay track against the unreduced model (rail
+    receptances above a sleeper, at midspan and a transfer, 150 frequencies in 5 Hz-1 kHz;
+    docs/track_segments.md): stiff ground (default mesh) within 0.001 %, soft ground with
+    the fine mesh (6 elements per shear wavelength at 80 Hz) within 1.3 % in every band.
+
     Attributes:
-        segment_bays: sleeper bays per soil segment. The soil dofs on the vertical lines
+        segment_bays: sleeper bays per soil segment; the soil dofs on the vertical lines
             between segments stay physical; the last segment takes the remaining bays.
+            4: on the soft fine mesh 8 bays need 35 % more vectors per bay for 3x the error
+            in 80-400 Hz, 2 bays double the physical cut-line dofs.
         cutoff: Hz, fixed-interface modes of each segment's interior below this frequency
-            are kept.
-        shifts: multiples of ``cutoff`` at which the interior's dynamic response to unit
-            motions of the soil surface (real and imaginary parts) enters the basis. Empty:
-            none.
+            are kept; also the unit of ``shifts``. 50 Hz: the shifted responses carry the
+            band above it (plain modes to 200 Hz still err by 25 % in 80-400 Hz on soft
+            ground).
+        shifts: multiples of ``cutoff`` at which the soil's exact response to the track's
+            loads (one per ballast rod, real and imaginary parts, with the soil damping and
+            the boundary dashpots) enters each segment's basis (multi-point rational Krylov
+            moment matching, Grimme 1997, as ``modal.py``'s soil_shifts). Default
+            (0.5, 1, 1.5, 2, 3, 4, 6, 8), i.e. 25-400 Hz: with five shifts (0.5-8) the soft
+            track errs by up to 7 % in 40-400 Hz. Empty: none.
+        shift_tolerance: relative M-norm (of the largest) below which a direction of a
+            segment's shifted responses is dropped. 1e-4: soft track within 1.3 %; 1e-3
+            keeps 21 % fewer vectors for 2.6 % (80-400 Hz).
+        window_bays: 0 (default): the shifted responses are solved on the whole soil (one
+            sparse factorisation per shift); n > 0: on the segment and n bays each side,
+            the soil beyond held fixed (cost independent of the track length, shared by
+            identical windows). Windows of 3 bays err by 16 % on soft ground (waves below
+            100 Hz travel the whole 30-bay track), 0.8 % on stiff ground.
     """
 
     segment_bays: int = param(4, unit=None, doc="Sleeper bays per soil segment",
-                              source="measured: docs/track_segments.md")
-    cutoff: float = param(400.0, unit="Hz",
+                              source="measured on the 30-bay soft track, "
+                                     "docs/track_segments.md")
+    cutoff: float = param(50.0, unit="Hz",
                           doc="Fixed-interface modes of each soil segment below this "
-                              "frequency are kept",
-                          source="measured: docs/track_segments.md")
+                              "frequency are kept; unit of the shifts",
+                          source="measured on the 30-bay soft track, docs/track_segments.md")
     shifts: tuple[float, ...] = param(
-        (), unit=None,
-        doc="Multiples of the cut-off at which the segment's response to the soil surface "
-            "enters the basis, separated by spaces or commas (empty: none)",
-        source="measured: docs/track_segments.md")
+        (0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 8.0), unit=None,
+        doc="Multiples of the cut-off at which the soil's response to the ballast loads "
+            "enters each segment's basis, separated by spaces or commas (empty: none)",
+        source="rational Krylov moment matching (Grimme 1997); measured, "
+               "docs/track_segments.md")
+    shift_tolerance: float = param(1e-4, unit="1",
+                                   doc="Relative M-norm below which a direction of a "
+                                       "segment's shifted responses is dropped",
+                                   source="measured on the 30-bay soft track, "
+                                          "docs/track_segments.md")
+    window_bays: int = param(0, unit=None,
+                             doc="Bays of soil on each side of a segment in the solves of "
+                                 "its shifted responses (0: the whole soil)",
+                             source="windows of 3 bays err 16 % on soft ground, "
+                                    "docs/track_segments.md")
 
     def __post_init__(self) -> None:
+        _check("segments", "window_bays", self.window_bays, integer=True, minimum=0)
+        _check("segments", "shift_tolerance", self.shift_tolerance, positive=True, lt=1.0)
         _check("segments", "segment_bays", self.segment_bays, integer=True, minimum=1)
         _check("segments", "cutoff", self.cutoff, positive=True)
         try:
@@ -129,30 +167,47 @@ class _Interior:
     basis: np.ndarray
 
 
-def _reduce_interior(K: sp.csr_matrix, M: sp.csr_matrix, C: sp.csr_matrix, inner: np.ndarray,
-                     bnd: np.ndarray, surface: np.ndarray, settings: SegmentSettings
-                     ) -> _Interior:
+def _reduce_interior(K: sp.csr_matrix, M: sp.csr_matrix, inner: np.ndarray, bnd: np.ndarray,
+                     settings: SegmentSettings) -> _Interior:
+    """Constraint modes and fixed-interface modes below the cut-off of one segment."""
     Kii = K[inner][:, inner].tocsc()
     Mii = M[inner][:, inner].tocsc()
-    Kib = K[inner][:, bnd].toarray()
-    lu = sla.splu(Kii)
-    psi = -lu.solve(Kib)
+    psi = -sla.splu(Kii).solve(K[inner][:, bnd].toarray())
     _, phi = eigsh_below(Kii, Mii, 2 * math.pi * settings.cutoff)
-    basis = phi
-    if settings.shifts and surface.size:
-        Cii = C[inner][:, inner].tocsc()
-        Mib = M[inner][:, bnd].toarray()
-        Cib = C[inner][:, bnd].toarray()
-        vectors = []
-        for r in settings.shifts:
-            w = 2 * math.pi * r * settings.cutoff
-            Z = (Kii + 1j * w * Cii - w * w * Mii).tocsc()
-            rhs = -(Kib + 1j * w * Cib - w * w * Mib)[:, surface]
-            d = sla.splu(Z).solve(rhs) - psi[:, surface]
-            vectors += [d.real, d.imag]
-        extra = _m_orthonormal(np.hstack(vectors), Mii, basis, 1e-10)
-        basis = np.hstack([basis, extra])
-    return _Interior(psi=psi, basis=basis)
+    return _Interior(psi=psi, basis=phi)
+
+
+def _window_responses(K: sp.csr_matrix, M: sp.csr_matrix, C: sp.csr_matrix,
+                      window: np.ndarray, track: np.ndarray, frequencies: list[float]
+                      ) -> list[np.ndarray]:
+    """Response of the soil in ``window`` (free dofs; the soil outside held fixed) to the
+    track's loads on it, one column per track dof that loads it (the ballast rod bottoms),
+    real and imaginary parts at each frequency: Z(f) u = -K_wt e, Z = K + i w C - w^2 M on the
+    window. Rows: the window's dofs."""
+    Kwt = K[window][:, track]
+    loaded = np.flatnonzero(np.asarray(abs(Kwt).sum(axis=0)).ravel() > 0)
+    load = -Kwt[:, loaded].toarray().astype(complex)
+    Kww, Cww, Mww = (A[window][:, window] for A in (K, C, M))
+    out = []
+    for f in frequencies:
+        w = 2 * math.pi * f
+        u = sla.splu((Kww + 1j * w * Cww - w * w * Mww).tocsc()).solve(load)
+        out += [u.real, u.imag]
+    return out
+
+
+def _project_segment(A: sp.csr_matrix, inner: np.ndarray, bnd: np.ndarray,
+                     bnd_reduced: np.ndarray, W: np.ndarray, targets: np.ndarray,
+                     out: list) -> None:
+    """Append one segment's terms of V^T A V as dense blocks (rows, cols, values): with
+    V = S_kept + S_inner W Q, the couplings A_bi W (and their transpose) and W^T A_ii W, in
+    dense products (the interior couples with the kept dofs only through ``bnd``)."""
+    Aii = A[inner][:, inner]
+    Abi_W = A[bnd][:, inner] @ W  # (n_bnd, m)
+    Wt_Aib = (A[inner][:, bnd].T @ W).T  # (m, n_bnd): W^T A_ib
+    out.append((bnd_reduced, targets, Abi_W))
+    out.append((targets, bnd_reduced, Wt_Aib))
+    out.append((targets, targets, W.T @ (Aii @ W)))
 
 
 def _key(*mats: sp.csr_matrix) -> bytes:
@@ -207,6 +262,10 @@ def segment_reduction(system: TrackSystem, settings: SegmentSettings | None = No
     cols: list[np.ndarray] = [np.arange(kept.size)]
     vals: list[np.ndarray] = [np.ones(kept.size)]
     reductions: dict[bytes, _Interior] = {}
+    blocks: tuple[list, list, list] = ([], [], [])
+    enriched: dict[bytes, np.ndarray] = {}
+    responses: dict[bytes, list[np.ndarray]] = {}
+    frequencies = [r * settings.cutoff for r in settings.shifts]
     modes = np.zeros(n_seg, dtype=int)
     offset = kept.size
     for s in range(n_seg):
@@ -217,30 +276,77 @@ def segment_reduction(system: TrackSystem, settings: SegmentSettings | None = No
         bnd = bnd[keep[bnd]]
         # the track's dofs touch only kept soil dofs: a segment's interior couples with
         # kept dofs (its cut lines, the surface) and nothing of another segment
-        surface = np.flatnonzero(touched[bnd])
-        blocks = [A[inner][:, idx] for A in (K, M, C) for idx in (inner, bnd)]
-        key = _key(*blocks) + surface.tobytes()
+        key = _key(*(A[inner][:, idx] for A in (K, M) for idx in (inner, bnd)))
         red = reductions.get(key)
         if red is None:
-            red = _reduce_interior(K, M, C, inner, bnd, surface, settings)
+            red = _reduce_interior(K, M, inner, bnd, settings)
             reductions[key] = red
-        q = red.basis.shape[1]
+        basis = red.basis
+        if frequencies:
+            # the soil of this segment and window_bays on each side, fixed beyond; 0: all
+            if settings.window_bays == 0:
+                window = np.flatnonzero(soil)
+                wkey = b"all"
+            else:
+                b0 = s * settings.segment_bays
+                b1 = min(bays, b0 + settings.segment_bays)
+                lo = max(0, b0 - settings.window_bays) * per_bay
+                hi = min(bays, b1 + settings.window_bays) * per_bay
+                inside = soil & (col >= lo) & (col <= hi)
+                inside &= ~((col == lo) & (lo > 0)) & ~((col == hi) & (hi < nx))
+                window = np.flatnonzero(inside)
+                wkey = _key(*(A[window][:, window] for A in (K, M, C)), K[window][:, track])
+            where = np.full(n, -1, dtype=int)
+            where[window] = np.arange(window.size)
+            us = responses.get(wkey)
+            if us is None:
+                us = _window_responses(K, M, C, window, track, frequencies)
+                responses[wkey] = us
+            ekey = key + wkey + where[inner].tobytes() + where[bnd].tobytes()
+            extra = enriched.get(ekey) if settings.window_bays else None
+            if extra is None:
+                # the part of the shifted responses that the constraint modes do not give,
+                # of the loads whose response reaches this segment (above the tolerance of
+                # the largest: on a long track most loads are far away)
+                parts = []
+                for u in us:
+                    ui = u[where[inner]]
+                    size = np.abs(ui).max(axis=0)
+                    near = size > settings.shift_tolerance * max(size.max(), 1e-300)
+                    ub = np.where(where[bnd, None] >= 0, u[np.maximum(where[bnd], 0)][:, near],
+                                  0.0)
+                    parts.append(ui[:, near] - red.psi @ ub)
+                d = np.hstack(parts)
+                extra = _m_orthonormal(d, M[inner][:, inner], basis,
+                                       settings.shift_tolerance**2)
+                enriched[ekey] = extra
+            basis = np.hstack([basis, extra])
+        q = basis.shape[1]
         modes[s] = q
-        nb = bnd.size
-        rows.append(np.repeat(inner, nb + q))
-        cols.append(np.tile(np.concatenate([position[bnd], offset + np.arange(q)]),
-                            inner.size))
-        vals.append(np.hstack([red.psi, red.basis]).ravel())
+        W = np.hstack([red.psi, basis])
+        targets = np.concatenate([position[bnd], offset + np.arange(q)])
+        rows.append(np.repeat(inner, W.shape[1]))
+        cols.append(np.tile(targets, inner.size))
+        vals.append(W.ravel())
+        for A, out_blocks in zip((M, C, K), blocks, strict=True):
+            _project_segment(A, inner, bnd, position[bnd], W, targets, out_blocks)
         offset += q
     V = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
                       shape=(n, offset))
-    Vt = V.T.tocsr()
     reduced = []
-    for A in (M, C, K):
-        Ar = (Vt @ (A @ V)).tocsr()
-        Ar = (0.5 * (Ar + Ar.T)).tocsr()
+    for A, out_blocks in zip((M, C, K), blocks, strict=True):
+        # the kept dofs' own block, then each segment's terms (interiors of two segments
+        # never couple: the cut lines between them are kept)
+        Akk = A[kept][:, kept].tocoo()
+        r_, c_, v_ = [Akk.row], [Akk.col], [Akk.data]
+        for br, bc, bv in out_blocks:
+            r_.append(np.repeat(br, bc.size))
+            c_.append(np.tile(bc, br.size))
+            v_.append(bv.ravel())
+        Ar = sp.csr_matrix((np.concatenate(v_), (np.concatenate(r_), np.concatenate(c_))),
+                           shape=(offset, offset))
         Ar.sum_duplicates()
-        reduced.append(Ar)
+        reduced.append((0.5 * (Ar + Ar.T)).tocsr())
     free_index = np.full(system.free_index.size, -1, dtype=int)
     ok = system.free_index >= 0
     free_index[ok] = position[system.free_index[ok]]
