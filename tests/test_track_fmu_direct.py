@@ -404,8 +404,9 @@ def test_track_cache_has_nothing_to_do_for_the_time_domain_methods(tmp_path):
 def test_receptance_of_the_direct_and_segments_methods(tmp_path):
     """``--method direct`` writes the unreduced FE receptance (the same numbers as
     ``unreduced``); ``--method segments`` that of the soil-reduced system, which stays
-    within 0.5 % of it to 600 Hz on 12 stiff bays (measured 4e-4 with the default
-    segments settings)."""
+    within 0.1 % of it to 600 Hz on 12 stiff bays (measured 9.7e-5 above the sleeper,
+    1.5-1.7e-4 at midspan and for the transfer, with the default segments settings of
+    h-segments 5321d1a; 4e-4 with its first defaults)."""
     from click.testing import CliRunner
 
     from railcosim.cli import main
@@ -423,7 +424,7 @@ def test_receptance_of_the_direct_and_segments_methods(tmp_path):
 
     direct = read("direct")
     np.testing.assert_array_equal(direct, read("unreduced"))
-    assert np.max(np.abs(read("segments") - direct) / np.abs(direct)) < 5e-3
+    assert np.max(np.abs(read("segments") - direct) / np.abs(direct)) < 1e-3
     assert len(list(tmp_path.iterdir())) == 9  # 3 point pairs x 3 methods
 
 
