@@ -133,6 +133,34 @@ def _defect_case(name: str) -> dict[str, Any]:
     return data
 
 
+# Long track (issue 14, docs/track_fmu.md "Methods"): 300 bays (195 m) on the paper's stiff
+# ground, integrated in time on the unreduced FE model (solver.method 'direct'; a modal
+# reduction of 300 bays would take about an hour and 14-23 GB). The bogie runs 57-71 m from
+# the start and 124 m or more from the end, over the default irregularity (0-80 m, no offset:
+# the track FMU's start positions before the master sets any lie on it too): wheel 1 from
+# 60.0023 m (wheel 2 from 57.1023 m) for 0.2 s to 71.1 m, passing the probe sleeper 101
+# (65.325 m) at 0.096 s and 0.148 s.
+LONG_CASES: dict[str, str] = {
+    "long-stiff": "X2000 bogie at 200 km/h on a 300-bay (195 m) track on the paper's stiff "
+                  "subsoil, 57-71 m from its start, unreduced FE model integrated in time "
+                  "(solver.method 'direct'), default irregularity, probes at sleeper 101, "
+                  "0.2 s",
+}
+"""Built-in long-track case name -> what it is."""
+
+_LONG: dict[str, Any] = {
+    "simulation": {"stop_time": 0.2},
+    "fmu": [
+        {"name": "track", "parameters": {
+            "subsoil": "stiff", "bays": 300, "solver.method": "direct",
+            "irregularity": "default",
+            "probe_sleeper": 101, "probe_rail_x": 65.65, "probe_soil_x": 65.325}},
+        {"name": "vehicle", "parameters": {"first_wheel_position": 60.0023}},
+    ],
+}
+BUILTIN_CASES.update(LONG_CASES)
+
+
 def builtin_case_data(name: str = DEFAULT_CASE) -> dict[str, Any]:
     """The TOML-shaped data of a built-in case (a fresh copy)."""
     from .train_cases import train_case_data
@@ -146,6 +174,8 @@ def builtin_case_data(name: str = DEFAULT_CASE) -> dict[str, Any]:
                          f"{', '.join(BUILTIN_CASES)}"], name)
     if name in _DEFECT_CASES:
         return _defect_case(name)
+    if name in LONG_CASES:
+        return merge_defaults(copy.deepcopy(_LONG), _variant("paper", "stiff", True))
     size, subsoil, kind = name.split("-")
     return _variant(size, subsoil, kind == "irregular")
 
