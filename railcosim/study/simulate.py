@@ -185,6 +185,8 @@ def prepare_track_model(case: RunCase, log: Callable[[str], None] | None = None)
     from railcosim_fmus.track_ground.cache import cache_dir, cache_key
     from railcosim_fmus.track_ground.fmu_core import load_modal_model
 
+    if case.track_method != "modal":  # 'direct', 'segments': no modal model to prepare
+        return 0.0
     problem = case.problem
     folder = problem.cache_directory or cache_dir()
     cached = (Path(folder) / f"{cache_key(problem.track, problem.modal)}.npz").is_file()

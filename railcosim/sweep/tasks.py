@@ -77,7 +77,11 @@ def prepare_model(task: ModelTask) -> dict[str, Any]:
 
         from railcosim.config import load_run_case
 
-        problem = load_run_case(task.case_file).problem
+        case = load_run_case(task.case_file)
+        if case.track_method != "modal":  # 'direct', 'segments': nothing to reduce
+            return {"key": task.key, "ok": True, "seconds": time.perf_counter() - started,
+                    "from_cache": True, "reason": "", "worker": _where()}
+        problem = case.problem
         folder = Path(problem.cache_directory or cache_dir())
         cached = (folder / f"{cache_key(problem.track, problem.modal)}.npz").is_file()
         load_modal_model(problem.track, problem.modal, folder)
