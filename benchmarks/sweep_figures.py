@@ -10,8 +10,9 @@ missing points; --redraw only draws from the tables there.
 Q at 99.85 %: the 99.85 % quantile of each wheel's vertical force over the evaluation window.
 If the runs' summary.json has the metric (``metrics.contact_force.wheel_<k>.Q.p99_85_N``:
 the force low-pass filtered at 20 Hz, EN 14363's way, railcosim.study.metrics) that one is
-drawn; otherwise (tables from before the metrics existed) it is computed here from the kept time series (the raw force,
-without EN 14363's filtering and track sections) and the figure says so.
+drawn; otherwise (tables from before the metrics existed) it is computed here from the kept
+time series (the raw force, without EN 14363's filtering and track sections) and the figure
+says so.
 
 Run: python benchmarks/sweep_figures.py [--workers 2] [--work results/sweep_figures]
 """
