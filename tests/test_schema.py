@@ -375,7 +375,8 @@ def test_a_cached_modal_model_is_not_loaded_before_the_run(tmp_path, monkeypatch
     track, modal = model_parameters({"subsoil": "rigid", "bays": 4})
     calls: list[str] = []
     monkeypatch.setattr(fmu_core, "load_modal_model", lambda *a, **k: calls.append("load"))
-    case = SimpleNamespace(problem=SimpleNamespace(track=track, modal=modal,
+    case = SimpleNamespace(track_method="modal",
+                           problem=SimpleNamespace(track=track, modal=modal,
                                                    cache_directory=tmp_path))
     prepare_track_model(case)
     assert calls == ["load"]  # missing: reduced into the cache
