@@ -14,12 +14,13 @@ long fine-meshed track is itself the expensive part).
 
 Methods (``solver.method`` of the track FMU, docs/track_fmu.md "Methods"):
 - ``modal``: the paper's complex modal superposition (default ModalParameters);
-- ``direct``: the FE model integrated in time (railcosim_fmus.track_ground.direct): its
-  receptance IS the unreduced one (error 0 by construction);
+- ``direct``: the FE model integrated in time (railcosim_fmus.track_ground.direct, default
+  scheme Radau IIA): its model is the unreduced one, so its receptance error is 0 by
+  construction and is not computed (printed as 0);
 - ``segments``: the soil reduced by segmented Craig-Bampton (segments.py), then integrated.
-For the two time-stepped methods a second table gives the error of the time discretisation:
-Newmark's trapezoidal rule maps a frequency f to the receptance at (1 / pi h) tan(pi f h)
-(bilinear transform), an error set by the step h alone, listed per band at h = 1e-4 s.
+The time discretisation's own error (the same for direct and segments, set by the step h and
+the scheme, not by the length) is measured in tests/test_track_direct.py and
+docs/track_direct.md.
 
 Soft ground runs on the soil mesh sized from the layers' shear waves (6 elements per
 wavelength at 80 Hz, ``MeshParameters.soil_elements_per_wavelength = 6``) unless
@@ -28,7 +29,7 @@ that its peak memory is its own.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_long_track.py \
         [--methods direct segments] [--bays 30 100 300 1000] [--grounds stiff soft] \
-        [--receptance-bays 100] [--coarse-soft]
+        [--receptance-bays 30] [--coarse-soft]
 
 Targets (issue 14, this 2-core machine): 100 bays stiff <= 20 s, soft <= 25 s; 300 bays
 stiff <= 180 s and <= 6 GB, stored <= 200 MB; 1,000 bays <= 15 min and <= 16 GB;
@@ -39,7 +40,6 @@ receptance: rigid < 1 % to 1 kHz, stiff <= 1.5 % in 80-400 Hz and < 1 % elsewher
 from __future__ import annotations
 
 import argparse
-import math
 import multiprocessing as mp
 import os
 import resource
@@ -82,25 +82,6 @@ def receptance_errors(params, system, receptance) -> dict[str, float]:
             level = np.abs(h) if a == b else np.sqrt(np.abs(exact[(a, a)]) *
                                                      np.abs(exact[(b, b)]))
             err = max(err, float((np.abs(receptance(f, a, b) - h) / level).max()))
-        out[band] = err
-    return out
-
-
-def warp_errors(system, params, h: float) -> dict[str, float]:
-    """Largest relative error per band of the trapezoidal rule's receptance, H at the warped
-    frequency (1 / pi h) tan(pi f h), against H at f, both of ``system`` (point receptance
-    above a sleeper and at midspan)."""
-    from railcosim_fmus.track_ground.receptance import unreduced_receptance
-
-    xs, xm = _points(params)
-    out = {}
-    for band, f in BANDS.items():
-        warped = np.tan(math.pi * f * h) / (math.pi * h)
-        err = 0.0
-        for x in (xs, xm):
-            exact = unreduced_receptance(system, f, x, x)
-            err = max(err, float((np.abs(unreduced_receptance(system, warped, x, x) - exact)
-                                  / np.abs(exact)).max()))
         out[band] = err
     return out
 
@@ -176,11 +157,10 @@ def _case(method: str, ground: str, bays: int, fine_soft: bool, receptance: bool
         row["peak"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
         row["file_mb"] = sum(f.stat().st_size for f in Path(tmp).iterdir()) / 1e6
     row["first_us"], row["repeat_us"] = (1e6 * c for c in step_costs(track, params))
-    if receptance:
-        full = assemble(params)
-        row["errors"] = receptance_errors(params, full, response)
-        if method != "modal":
-            row["warp"] = warp_errors(full, params, STEP)
+    if method == "direct":
+        row["errors"] = dict.fromkeys(BANDS, 0.0)  # the model is the FE model itself
+    elif receptance:
+        row["errors"] = receptance_errors(params, assemble(params), response)
     queue.put(row)
 
 
@@ -191,7 +171,7 @@ def main() -> None:
     ap.add_argument("--bays", type=int, nargs="+", default=[30, 100, 300, 1000])
     ap.add_argument("--grounds", nargs="+", default=["stiff", "soft"],
                     choices=["stiff", "soft", "rigid"])
-    ap.add_argument("--receptance-bays", type=int, default=100,
+    ap.add_argument("--receptance-bays", type=int, default=30,
                     help="compute receptance errors up to this many bays")
     ap.add_argument("--coarse-soft", action="store_true",
                     help="soft ground on the default soil mesh")
@@ -203,7 +183,6 @@ def main() -> None:
     print(f"{'method':8} {'bays':>5} {'ground':10} {'dofs':>7} {'cold s':>7} {'peak MB':>8} "
           f"{'file MB':>8} {'step us':>8} {'again us':>8} "
           + " ".join(f"{b + ' Hz':>11}" for b in BANDS), flush=True)
-    warps = []
     for method in args.methods:
         for bays in args.bays:
             if method == "modal" and bays > 100:
@@ -224,14 +203,6 @@ def main() -> None:
                 print(f"{method:8} {r['bays']:5d} {r['case']:10} {r['dofs']:7d} "
                       f"{r['cold']:7.1f} {r['peak']:8.0f} {r['file_mb']:8.1f} "
                       f"{r['first_us']:8.0f} {r['repeat_us']:8.0f} {text}", flush=True)
-                if "warp" in r:
-                    warps.append(r)
-    if warps:
-        print(f"\ntime discretisation (trapezoidal rule at h = {STEP:g} s), largest relative "
-              "receptance error per band, %")
-        for r in warps:
-            print(f"{r['method']:8} {r['bays']:5d} {r['case']:10} "
-                  + " ".join(f"{100 * r['warp'][b]:11.3f}" for b in BANDS), flush=True)
 
 
 if __name__ == "__main__":
