@@ -443,3 +443,27 @@ def test_the_long_builtin_case_is_a_direct_run_clear_of_the_track_ends(paper_fmu
     assert min(start) >= 50.0 and max(end) <= length - 50.0
     x_probe = problem.track.sleeper_position(problem.probes.sleeper)
     assert max(start) < x_probe < min(end)
+
+
+def test_time_domain_log_notes_a_soil_mesh_coarser_than_six_elements_per_wavelength():
+    """The mesh's elements per shear wavelength, against the hand formula c_s / f / size with
+    c_s = sqrt(E / (2 (1 + nu) rho)) and size the larger side of the layer's quads; the
+    time-domain methods' log line names the under-resolved layers and the setting."""
+    import math
+
+    from railcosim_fmus.track_ground import MeshParameters, TrackParameters
+    from railcosim_fmus.track_ground.solver import _mesh_note
+
+    params = TrackParameters.paper("soft", mesh=MeshParameters(bays=4))
+    counts = params.mesh.elements_per_wavelength(params.subsoil.layers, 0.65, 80.0)
+    # embankment 8e7 Pa, 0.30, 2000 kg/m3; soft 1.2e7 Pa, 0.45, 1600 kg/m3; 0.5 m rows, 0.325 m
+    expected = [math.sqrt(8e7 / (2 * 1.3 * 2000)) / 80.0 / 0.5,
+                math.sqrt(1.2e7 / (2 * 1.45 * 1600)) / 80.0 / 0.5]
+    assert counts == pytest.approx(expected, rel=1e-12)
+    note = _mesh_note(params)
+    assert "layer 0 (124 m/s: 3.1), layer 1 (51 m/s: 1.3)" in note
+    assert "mesh.soil_elements_per_wavelength = 6" in note
+    fine = TrackParameters.paper("soft", mesh=MeshParameters(bays=4,
+                                                             soil_elements_per_wavelength=6))
+    assert min(fine.mesh.elements_per_wavelength(fine.subsoil.layers, 0.65, 80.0)) >= 6.0
+    assert _mesh_note(fine) == "" and _mesh_note(TrackParameters.paper("rigid")) == ""

@@ -508,6 +508,17 @@ class MeshParameters:
             columns = max(columns, math.ceil(spacing / size - 1e-9))
         return columns
 
+    def elements_per_wavelength(self, layers: tuple[SoilLayer, ...], spacing: float,
+                                frequency: float) -> list[float]:
+        """Per layer, the soil elements per shear wavelength c_s / frequency of this mesh: the
+        wavelength over the larger side of the layer's quads (row height, column length)."""
+        columns = self.soil_columns_per_bay(layers, spacing)
+        out = []
+        for layer in layers:
+            size = max(layer.thickness / self.soil_rows(layer), spacing / columns)
+            out.append(layer.shear_wave_speed / frequency / size)
+        return out
+
 
 @dataclass(frozen=True)
 class TrackParameters:

@@ -246,4 +246,32 @@ def prepare(choice: MethodParameters, params: TrackParameters, modal: ModalParam
         what = f"FE model of {params.mesh.bays} bays assembled ({full} dofs, no reduction)"
     return TimeDomainPrepared(system, choice.direct, method,
                               f"solver.method = {method}: {what} in {cost()}; integrated in "
-                              "time, no modal cache")
+                              "time, no modal cache" + _mesh_note(params))
+
+
+MESH_CHECK_ELEMENTS = 6.0
+"""Soil elements per shear wavelength below which the time-domain methods' log line says the
+soil mesh under-resolves a layer (about 6 for bilinear quads, Kuhlemeyer & Lysmer 1973)."""
+
+
+def _mesh_note(params: TrackParameters) -> str:
+    """'' or a note that the soil mesh resolves some layer's shear waves with fewer than
+    MESH_CHECK_ELEMENTS elements per wavelength at ``mesh.soil_mesh_frequency``, and how to
+    size it from the layers (``mesh.soil_elements_per_wavelength``). The time-domain methods
+    have no reduction error, so the mesh is their accuracy limit in the soil; it is not
+    refined by default (it would double the stiff track's dofs and multiply the soft one's by
+    ten, docs/track_fmu.md "Methods")."""
+    mesh, subsoil = params.mesh, params.subsoil
+    if not subsoil.enabled or mesh.soil_elements_per_wavelength > 0:
+        return ""
+    f = mesh.soil_mesh_frequency
+    counts = mesh.elements_per_wavelength(subsoil.layers, params.sleeper.spacing, f)
+    coarse = [f"layer {i} ({layer.shear_wave_speed:.0f} m/s: {n:.1f})"
+              for i, (layer, n) in enumerate(zip(subsoil.layers, counts, strict=True))
+              if n < MESH_CHECK_ELEMENTS]
+    if not coarse:
+        return ""
+    return (f"; note: the soil mesh has fewer than {MESH_CHECK_ELEMENTS:g} elements per shear "
+            f"wavelength at {f:g} Hz in {', '.join(coarse)}: set "
+            f"mesh.soil_elements_per_wavelength = {MESH_CHECK_ELEMENTS:g} to size it from the "
+            "layers")
