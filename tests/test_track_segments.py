@@ -22,8 +22,9 @@ from railcosim_fmus.track_ground.segments import (
     segment_reduction,
 )
 
-#: worst receptance error of ``test_soft_fine_mesh_receptance_per_band``: measured 1.44 % (40-80 Hz)
-SOFT16_WORST = 0.0175
+#: worst receptance error of ``test_soft_fine_mesh_receptance_per_band`` (12 bays): measured
+#: 2.05 % (40-80 Hz; 0.36 / 2.05 / 1.65 / 0.03 % per band; 16 bays gave 1.44 % at twice the CPU)
+SOFT12_WORST = 0.0235
 
 
 def _track(ground: str, bays: int, fine: bool = False) -> TrackParameters:
@@ -150,17 +151,18 @@ def test_stiff_30_bays_receptance_per_band():
 @pytest.mark.slow
 def test_soft_fine_mesh_receptance_per_band():
     """Default settings, soft ground with the soil mesh of 6 elements per shear wavelength at
-    80 Hz, 16 bays (the 30-bay track is measured in docs/track_segments.md: 0.18 / 0.22 /
-    1.23 / 0.02 % per band on 150 frequencies). Here 12 frequencies, asserted at the measured
-    worst of this grid with a margin, and inside the issue's 3 % in every band."""
-    p = _track("soft", 16, fine=True)
+    80 Hz, 12 bays (the 30-bay track is measured in docs/track_segments.md: 0.18 / 0.22 /
+    1.23 / 0.02 % per band on 150 frequencies; the short track's ends raise the error). Here 12
+    frequencies, asserted at the measured worst of this grid with a margin, and inside the
+    issue's 3 % in every band. 8 s CPU (16 bays: 16 s, 66 s beside another test worker)."""
+    p = _track("soft", 12, fine=True)
     system = assemble(p)
     red = segment_reduction(system, SegmentSettings())
     f = np.array([8.0, 23.0, 37.0, 47.0, 62.0, 77.0, 110.0, 190.0, 290.0, 390.0, 560.0, 900.0])
-    errors = _band_errors(p, system, red.system, f, 7)
-    print("soft 16 bays, worst error per band:", [f"{100 * e:.3f} %" for e in errors])
-    assert max(errors) < SOFT16_WORST, errors
-    # far fewer dofs than the fine mesh (1,706 of 12,366)
+    errors = _band_errors(p, system, red.system, f, 5)
+    print("soft 12 bays, worst error per band:", [f"{100 * e:.3f} %" for e in errors])
+    assert max(errors) < SOFT12_WORST < 0.03, errors
+    # far fewer dofs than the fine mesh (1,212 of 9,302)
     assert red.system.n_dofs < 0.15 * system.n_dofs
 
 
