@@ -1,7 +1,13 @@
 """Passes per step and cost per step of a train co-simulation against its number of wheels.
 
 Run: ``OPENBLAS_NUM_THREADS=1 python benchmarks/bench_train_wheels.py [--wheels 2 8 16 32]
-[--vehicles bogies cars]``.
+[--vehicles bogies cars] [--bays 100] [--method modal|direct|segments]
+[--acceleration iqn-ils|newton|auto]``.
+
+``--bays``/``--method``: the track's length and its ``solver.method`` (issue 15's target of a
+16-wheel train on 300 bays: ``--wheels 16 --vehicles cars --bays 300 --method direct``; the
+modal method would first reduce a 300-bay model, about an hour). The real-time factor printed
+is the wall time per step over the step, 1e-4 s.
 
 For n wheels, n/2 bogie FMUs (X2000 power-car bogies) and, for n a multiple of 4, n/4 car
 FMUs (the X2000 power car: carbody on two bogies) run at 200 km/h on the paper's 100-bay
@@ -31,12 +37,14 @@ SPEED = 200.0 / 3.6  # m/s
 SPACING = 1.8  # m between neighbouring wheels (wheelbase and the gap between bogies)
 
 
-def _case_text(wheels: int, duration: float, vehicles: str = "bogies") -> str:
+def _case_text(wheels: int, duration: float, vehicles: str = "bogies", bays: int = 100,
+               method: str = "modal", acceleration: str | None = None) -> str:
     front = 2.5 + (wheels - 1) * SPACING + 1.0  # the last wheel 3.5 m from the track start
+    coupling = f"[coupling]\nacceleration = \"{acceleration}\"\n" if acceleration else ""
     lines = [f"[simulation]\nstop_time = {duration!r}\n", "[step]\nmax_step = 1.0e-4\n",
-             "[output]\ninterval = 1.0e-4\nprogress = false\nmat = false\n",
-             "[[fmu]]\nname = \"track\"\nparameters = { subsoil = \"stiff\", bays = 100, "
-             "irregularity = \"none\" }\n",
+             "[output]\ninterval = 1.0e-4\nprogress = false\nmat = false\n", coupling,
+             f"[[fmu]]\nname = \"track\"\nparameters = {{ subsoil = \"stiff\", bays = {bays}, "
+             f"irregularity = \"none\", \"solver.method\" = \"{method}\" }}\n",
              f"[train]\nspeed = {SPEED!r}\nfront_position = {front!r}\n"]
     per_vehicle = 2 if vehicles == "bogies" else 4
     for k in range(wheels // per_vehicle):
@@ -51,7 +59,8 @@ def _case_text(wheels: int, duration: float, vehicles: str = "bogies") -> str:
     return "\n".join(lines)
 
 
-def measure(wheels: int, warm_up: int, steps: int, folder: Path, vehicles: str = "bogies"
+def measure(wheels: int, warm_up: int, steps: int, folder: Path, vehicles: str = "bogies",
+            bays: int = 100, method: str = "modal", acceleration: str | None = None
             ) -> dict[str, float | str]:
     """Cost per step (s), passes per step and cost per pass (s) of ``steps`` timed steps."""
     from railcosim_orchestrator.api import load_slaves, run_master
@@ -62,7 +71,8 @@ def measure(wheels: int, warm_up: int, steps: int, folder: Path, vehicles: str =
     from railcosim.study.simulate import prepare_track_model
 
     path = folder / f"train_{vehicles}_{wheels}.toml"
-    path.write_text(_case_text(wheels, (warm_up + steps) * 1e-4, vehicles))
+    path.write_text(_case_text(wheels, (warm_up + steps) * 1e-4, vehicles, bays, method,
+                               acceleration))
     case = load_run_case(path, log=print)
     prepare_track_model(case, log=print)
     cosim = case.cosim
@@ -89,10 +99,11 @@ def measure(wheels: int, warm_up: int, steps: int, folder: Path, vehicles: str =
 
 def _table(rows: list[dict]) -> None:
     print(f"\n{'vehicles':>8} {'wheels':>6} {'FMUs':>5} {'steps':>6} {'passes/step':>12} "
-          f"{'ms/step':>9} {'ms/pass':>9} {'ms/pass per wheel':>18}")
+          f"{'ms/step':>9} {'x real time':>11} {'ms/pass':>9} {'ms/pass per wheel':>18}")
     for row in rows:
         print(f"{row['vehicles']:>8} {row['wheels']:6d} {row['fmus']:5d} {row['steps']:6d} "
-              f"{row['passes']:12.2f} {1e3 * row['per_step']:9.1f} {1e3 * row['per_pass']:9.2f} "
+              f"{row['passes']:12.2f} {1e3 * row['per_step']:9.1f} "
+              f"{row['per_step'] / 1e-4:11.1f} {1e3 * row['per_pass']:9.2f} "
               f"{1e3 * row['per_pass'] / row['wheels']:18.3f}")
     increments = [(b["per_pass"] - a["per_pass"]) / (b["wheels"] - a["wheels"])
                   for a, b in zip(rows, rows[1:], strict=False)]
@@ -111,12 +122,19 @@ def main() -> None:
                         default=["bogies", "cars"])
     parser.add_argument("--warm-up", type=int, default=20)
     parser.add_argument("--steps", type=int, default=100)
+    parser.add_argument("--bays", type=int, default=100)
+    parser.add_argument("--method", choices=("modal", "direct", "segments"), default="modal")
+    parser.add_argument("--acceleration", choices=("iqn-ils", "newton", "auto"), default=None,
+                        help="the coupling's acceleration (default: the case default)")
     args = parser.parse_args()
+    print(f"track: {args.bays} bays, solver.method = {args.method}; coupling acceleration: "
+          f"{args.acceleration or 'default'}")
     tables: dict[str, list[dict]] = {}
     with tempfile.TemporaryDirectory() as folder:
         for vehicles in args.vehicles:
             counts = [n for n in args.wheels if n % (2 if vehicles == "bogies" else 4) == 0]
-            tables[vehicles] = [measure(n, args.warm_up, args.steps, Path(folder), vehicles)
+            tables[vehicles] = [measure(n, args.warm_up, args.steps, Path(folder), vehicles,
+                                        args.bays, args.method, args.acceleration)
                                 for n in counts]
     for rows in tables.values():
         _table(rows)
