@@ -76,7 +76,7 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
@@ -84,7 +84,7 @@ import scipy.sparse.linalg as sla
 
 from ..common.schema import param
 from .assembly import TrackSystem
-from .dynamics import TrackOutputs, reuse_default
+from .dynamics import ArrayState, TrackOutputs, reuse_default
 from .parameters import ParameterError
 from .rail import locate_on_rail, rail_shear_ratios
 from .supports import solve_lcp, support_gap_operator
@@ -201,7 +201,7 @@ def _freeze(array: np.ndarray) -> np.ndarray:
 
 
 @dataclass
-class DirectState:
+class DirectState(ArrayState):
     """Explicit state of the unreduced track at one instant.
 
     Attributes:
@@ -223,26 +223,6 @@ class DirectState:
     speed: np.ndarray
     previous_step: float = 0.0
     support_force: np.ndarray = field(default_factory=lambda: np.zeros(0))
-
-    def copy(self) -> DirectState:
-        """A deep copy (new, writeable arrays)."""
-        arrays = {f.name: np.array(getattr(self, f.name), copy=True) for f in fields(self)
-                  if f.name != "previous_step"}
-        return DirectState(**arrays, previous_step=float(self.previous_step))
-
-    def freeze(self) -> DirectState:
-        """Make every array read-only (in place) and return self (shared by snapshots)."""
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
-        return self
-
-    @property
-    def frozen(self) -> bool:
-        """True if no array of the state can be written."""
-        return not any(getattr(self, f.name).flags.writeable for f in fields(self)
-                       if isinstance(getattr(self, f.name), np.ndarray))
 
 
 @dataclass(frozen=True)

@@ -47,6 +47,7 @@ from __future__ import annotations
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
+from typing import TypeVar
 
 import numpy as np
 
@@ -54,7 +55,7 @@ from .kernels import compiled_modal_step, modal_step_numpy
 from .modal import ModalModel, exponential_step_coefficients, quadratic_step_coefficient
 from .rail import ModalRail, RailLocation
 
-__all__ = ["TrackState", "TrackOutputs", "ContactGeometry", "MovingLoadTrack",
+__all__ = ["ArrayState", "TrackState", "TrackOutputs", "ContactGeometry", "MovingLoadTrack",
            "reuse_default"]
 
 _GEOMETRY_CACHE_SIZE = 8
@@ -78,8 +79,40 @@ def _shared(array: np.ndarray) -> np.ndarray:
     return array if not array.flags.writeable else array.copy()
 
 
+class ArrayState:
+    """Copy and freeze of a dataclass state whose fields are numpy arrays and one float,
+    ``previous_step`` (``TrackState``, ``direct.DirectState``)."""
+
+    def copy(self: _S) -> _S:
+        """A deep copy (new, writeable arrays)."""
+        arrays = {f.name: np.array(getattr(self, f.name), copy=True)
+                  for f in fields(self)  # type: ignore[arg-type]
+                  if f.name != "previous_step"}
+        return type(self)(**arrays,  # type: ignore[call-arg]
+                          previous_step=float(self.previous_step))  # type: ignore[attr-defined]
+
+    def freeze(self: _S) -> _S:
+        """Make every array read-only (in place) and return self: a frozen state can be shared
+        by FMU snapshots without copying, since nothing may change it afterwards."""
+        for f in fields(self):  # type: ignore[arg-type]
+            value = getattr(self, f.name)
+            if isinstance(value, np.ndarray):
+                value.flags.writeable = False
+        return self
+
+    @property
+    def frozen(self) -> bool:
+        """True if no array of the state can be written."""
+        return not any(getattr(self, f.name).flags.writeable
+                       for f in fields(self)  # type: ignore[arg-type]
+                       if isinstance(getattr(self, f.name), np.ndarray))
+
+
+_S = TypeVar("_S", bound=ArrayState)
+
+
 @dataclass
-class TrackState:
+class TrackState(ArrayState):
     """Explicit state of the modal track at one instant.
 
     Attributes:
@@ -111,28 +144,6 @@ class TrackState:
     support_force: np.ndarray = field(default_factory=lambda: np.zeros(0))
     support_force_rate: np.ndarray = field(default_factory=lambda: np.zeros(0))
     previous_support_force: np.ndarray = field(default_factory=lambda: np.zeros(0))
-
-    def copy(self) -> TrackState:
-        """A deep copy (new, writeable arrays)."""
-        arrays = {f.name: np.array(getattr(self, f.name), copy=True) for f in fields(self)
-                  if f.name != "previous_step"}
-        return TrackState(**arrays, previous_step=float(self.previous_step))
-
-    def freeze(self) -> TrackState:
-        """Make every array read-only (in place) and return self: a frozen state can be shared
-        by FMU snapshots without copying, since nothing may change it afterwards."""
-        for f in fields(self):
-            value = getattr(self, f.name)
-            if isinstance(value, np.ndarray):
-                value.flags.writeable = False
-        return self
-
-    @property
-    def frozen(self) -> bool:
-        """True if no array of the state can be written."""
-        return not any(getattr(self, f.name).flags.writeable for f in fields(self)
-                       if isinstance(getattr(self, f.name), np.ndarray))
-
 
 class TrackOutputs:
     """Outputs at one instant (SI units, z positive downward).
