@@ -573,17 +573,23 @@ class DirectTrack:
         rows = self._located(x)
         # the stacked columns depend on the set of rail dofs only, which stays the same while
         # no contact enters a new element (28 steps in 29 at 200 km/h and 1e-4 s)
-        key = (rows.columns.tobytes(), op.h)
+        return _Contacts(rows, *self._column_block(rows.columns, op, float))
+
+    def _column_block(self, columns: np.ndarray, op: _StepOperator, dtype: type
+                      ) -> tuple[np.ndarray, np.ndarray]:
+        """(step-matrix responses to unit loads on the rail dofs ``columns``, (n, c), their
+        closure rows of the hanging sleepers), kept per (columns, h) while reused."""
+        key = (columns.tobytes(), op.h)
         block = self._blocks.get(key) if self.reuse else None
         if block is None:
             if self.reuse:
-                solved = op.unit_responses(rows.columns, self._n)
+                solved = op.unit_responses(columns, self._n)
             else:
-                unit = np.zeros((self._n, rows.columns.size))
-                unit[rows.columns, np.arange(rows.columns.size)] = 1.0
+                unit = np.zeros((self._n, columns.size), dtype=dtype)
+                unit[columns, np.arange(columns.size)] = 1.0
                 solved = op.solve(unit)
             closure = (self.gap_rows @ solved if self.gap_rows is not None
-                       else np.zeros((0, rows.columns.size)))
+                       else np.zeros((0, columns.size), dtype=dtype))
             block = (_freeze(solved), _freeze(np.asarray(closure)))
             if self.reuse:
                 self._blocks[key] = block
@@ -591,7 +597,7 @@ class DirectTrack:
                     self._blocks.popitem(last=False)
         else:
             self._blocks.move_to_end(key)
-        return _Contacts(rows, *block)
+        return block
 
     def _free_response(self, state: DirectState, op: _StepOperator) -> _Free:
         key = (id(state), op.h)
@@ -630,25 +636,8 @@ class DirectTrack:
             spread = np.zeros((columns.size, located.spread.shape[1]))
             spread[np.searchsorted(columns, located.columns)] = located.spread
             spreads.append(_freeze(spread))
-        key = (columns.tobytes(), op.h)
-        block = self._blocks.get(key) if self.reuse else None
-        if block is None:
-            if self.reuse:
-                solved = op.unit_responses(columns, self._n)
-            else:
-                unit = np.zeros((self._n, columns.size), dtype=complex)
-                unit[columns, np.arange(columns.size)] = 1.0
-                solved = op.solve(unit)
-            closure = (self.gap_rows @ solved if self.gap_rows is not None
-                       else np.zeros((0, columns.size), dtype=complex))
-            block = (_freeze(solved), _freeze(np.asarray(closure)))
-            if self.reuse:
-                self._blocks[key] = block
-                if len(self._blocks) > _CONTACT_CACHE_SIZE:
-                    self._blocks.popitem(last=False)
-        else:
-            self._blocks.move_to_end(key)
-        return _RadauContacts(rows, mid, spreads[0], spreads[1], *block)
+        return _RadauContacts(rows, mid, spreads[0], spreads[1],
+                              *self._column_block(columns, op, complex))
 
     def _radau_free(self, state: DirectState, op: _RadauOperator) -> _RadauFree:
         key = (id(state), op.h)
