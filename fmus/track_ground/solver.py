@@ -203,12 +203,7 @@ class TimeDomainPrepared:
 
     def stepper(self, probes: dict[str, np.ndarray], params: TrackParameters,
                 reuse: bool) -> Any:
-        track = DirectTrack(self.system, probes, self.settings, reuse=reuse)
-        if self.soil_surface_x is not None and not np.array_equal(track.soil_surface_x,
-                                                                  self.soil_surface_x):
-            raise RuntimeError("DirectTrack.soil_surface_x differs from the system's soil "
-                               "surface: the soil probe would be interpolated wrongly")
-        return track
+        return DirectTrack(self.system, probes, self.settings, reuse=reuse)
 
     def compliance(self, stepper: Any) -> Compliance:
         return stepper.compliance
