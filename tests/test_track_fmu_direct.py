@@ -85,8 +85,9 @@ def test_the_fmu_core_is_direct_track_itself(method, scheme):
     params, _ = model_parameters({k: VALUES[k] for k in ("subsoil", "bays")})
     system = assemble(params)
     if method == "segments":
+        full = system.n_dofs  # 1,218 on the 16 stiff bays
         system = reduce_segments(system, SegmentSettings())
-        assert system.n_dofs < 1218
+        assert system.n_dofs < full
     soil_x, _ = system.soil_surface()
     nodes, weights = linear_interpolation(soil_x, VALUES["probe_soil_x"])
     k = VALUES["probe_sleeper"] - 1
@@ -424,6 +425,7 @@ def test_receptance_of_the_direct_and_segments_methods(tmp_path):
 
     direct = read("direct")
     np.testing.assert_array_equal(direct, read("unreduced"))
+    # the segment reduction's receptance error: measured 0.97-1.7e-4 (docs/track_segments.md)
     assert np.max(np.abs(read("segments") - direct) / np.abs(direct)) < 1e-3
     assert len(list(tmp_path.iterdir())) == 9  # 3 point pairs x 3 methods
 

@@ -131,6 +131,8 @@ def test_receptance_above_sleeper_agrees_with_unreduced_receptance(stiff16):
     x = p.sleeper_position(8)
     hf = unreduced_receptance(system, f, x, x)
     hr = unreduced_receptance(red.system, f, x, x)
+    # measured 1.1e-6 (the segment reduction's error on stiff ground); 1e-3: any reduction
+    # error of the defaults' size would pass, a wrong observation or load mapping would not
     assert (np.abs(hr - hf) / np.abs(hf)).max() < 1e-3
     assert sp.issparse(red.system.K)
 
