@@ -44,7 +44,7 @@ import scipy.sparse.linalg as sla
 
 from ..common.schema import param
 from .assembly import TrackSystem
-from .parameters import ParameterError, _check
+from .parameters import ParameterError, _check, _check_multiples
 from .rail import locate_on_rail, rail_shear_ratios
 
 __all__ = [
@@ -140,15 +140,8 @@ class ModalParameters:
         _check("modal", "cutoff", self.cutoff, positive=True)
         _check("modal", "soil_cutoff", self.soil_cutoff, positive=True)
         _check("modal", "soil_krylov_order", self.soil_krylov_order, integer=True, minimum=0)
-        try:
-            shifts = tuple(float(v) for v in self.soil_shifts)
-        except (TypeError, ValueError):
-            raise ParameterError(f"modal.soil_shifts = {self.soil_shifts!r}: must be a "
-                                 "sequence of positive numbers (multiples of the soil cut-off)"
-                                 ) from None
-        for k, v in enumerate(shifts):
-            _check("modal", f"soil_shifts[{k}]", v, positive=True)
-        object.__setattr__(self, "soil_shifts", shifts)
+        object.__setattr__(self, "soil_shifts", _check_multiples(
+            "modal", "soil_shifts", self.soil_shifts, "the soil cut-off"))
         _check("modal", "max_soil_modes", self.max_soil_modes, integer=True, minimum=0)
         _check("modal", "damping_augmentation", self.damping_augmentation, nonnegative=True,
                lt=1.0)

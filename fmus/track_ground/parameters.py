@@ -79,6 +79,19 @@ def _check(owner: str, name: str, value: Any, *, positive: bool = False,
         raise ParameterError(f"{where} = {value!r}: must be >= {minimum}")
 
 
+def _check_multiples(owner: str, name: str, value: Any, of: str) -> tuple[float, ...]:
+    """``value`` as a tuple of positive floats (multiples of ``of``, e.g. 'the cut-off'), or a
+    ``ParameterError`` naming ``owner.name`` (or the offending ``owner.name[k]``)."""
+    try:
+        values = tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ParameterError(f"{owner}.{name} = {value!r}: must be a sequence of positive "
+                             f"numbers (multiples of {of})") from None
+    for k, v in enumerate(values):
+        _check(owner, f"{name}[{k}]", v, positive=True)
+    return values
+
+
 def _check_choice(owner: str, name: str, value: Any, allowed: tuple[str, ...]) -> None:
     if value not in allowed:
         raise ParameterError(f"{owner}.{name} = {value!r}: must be one of {', '.join(allowed)}")

@@ -45,7 +45,7 @@ import scipy.sparse.linalg as sla
 from ..common.schema import param
 from .assembly import TrackSystem
 from .modal import _m_orthonormal, eigsh_below
-from .parameters import ParameterError, _check
+from .parameters import ParameterError, _check, _check_multiples
 
 __all__ = ["SegmentSettings", "SegmentReduction", "reduce_segments", "segment_reduction"]
 
@@ -113,14 +113,8 @@ class SegmentSettings:
         _check("segments", "shift_tolerance", self.shift_tolerance, positive=True, lt=1.0)
         _check("segments", "segment_bays", self.segment_bays, integer=True, minimum=1)
         _check("segments", "cutoff", self.cutoff, positive=True)
-        try:
-            shifts = tuple(float(v) for v in self.shifts)
-        except (TypeError, ValueError):
-            raise ParameterError(f"segments.shifts = {self.shifts!r}: must be a sequence of "
-                                 "positive numbers (multiples of the cut-off)") from None
-        for k, v in enumerate(shifts):
-            _check("segments", f"shifts[{k}]", v, positive=True)
-        object.__setattr__(self, "shifts", shifts)
+        object.__setattr__(self, "shifts", _check_multiples("segments", "shifts", self.shifts,
+                                                            "the cut-off"))
 
     def to_dict(self) -> dict:
         return asdict(self)
