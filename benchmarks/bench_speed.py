@@ -26,6 +26,14 @@ difference / peak after the lead-in, and the relative differences of the peak fo
 displacement above the probe sleeper and peak sleeper acceleration).
 
     python benchmarks/bench_speed.py [--cases paper ci30] [--no-profile] [--no-monolithic]
+        [--acceleration iqn-ils newton] [--baseline-python PATH]
+
+``--acceleration`` runs the co-simulation once per coupling method given (default: the case's
+own). ``--baseline-python PATH`` makes the ``old`` runs those of another checkout: PATH is
+the Python of a virtual environment with that checkout installed (e.g. a git worktree of the
+commit a session started from, ``pip install -e .`` there); its runs build their own FMUs from
+its sources and use its defaults (its own old paths are not forced), and its monolithic
+solver is its own; the same case and the same accuracy computation as the new runs.
 """
 
 from __future__ import annotations
@@ -73,7 +81,7 @@ PARTS = (
 )
 
 
-def _case_file(work: Path, name: str) -> Path:
+def _case_file(work: Path, name: str, acceleration: str | None = None) -> Path:
     from railcosim.build.fmubuild import build_project_fmu
     from railcosim.config import load_run_case
 
@@ -89,7 +97,9 @@ def _case_file(work: Path, name: str) -> Path:
             fmu.setdefault("parameters", {}).update(track)
         if fmu["name"] == "vehicle":
             fmu.setdefault("parameters", {})["first_wheel_position"] = first
-    path = work / f"{name}.toml"
+    if acceleration is not None:
+        case.data["coupling"]["acceleration"] = acceleration
+    path = work / f"{name}{'_' + acceleration if acceleration else ''}.toml"
     path.write_text(case.toml())
     return path
 
@@ -113,6 +123,11 @@ def _job(kind: str, case_file: str, variant: str, setting: float, lead_in: float
          queue) -> None:
     """One timed run in a fresh process (environment set before anything is imported)."""
     os.environ.update(OLD_ENV if variant == "old" else NEW_ENV)
+    _job_body(kind, case_file, variant, setting, lead_in, queue)
+
+
+def _job_body(kind: str, case_file: str, variant: str, setting: float, lead_in: float,
+              queue) -> None:
     import numpy as np
 
     from railcosim.reference.metrics import summary
@@ -144,7 +159,8 @@ def _job(kind: str, case_file: str, variant: str, setting: float, lead_in: float
         from railcosim.reference import load_reference_case, solve_monolithic
         from railcosim.reference.monolithic import MonolithicSettings, load_model
 
-        if variant == "old":  # the solver as it was before issue 15, from git
+        if variant == "old" and not os.environ.get("BENCH_SPEED_BASELINE"):
+            # the solver as it was before issue 15, from git
             previous = _previous_monolithic()
             solve_monolithic, MonolithicSettings = (previous.solve_monolithic,
                                                     previous.MonolithicSettings)
@@ -222,8 +238,43 @@ class _Series:
         return self._series[name]
 
 
-def _run(ctx, kind: str, case_file: Path, variant: str, setting: float, lead_in: float) -> dict:
+class _PickleQueue:
+    """The job's queue in a baseline interpreter: the row pickled to a file."""
+
+    def __init__(self, path: str) -> None:
+        self.path = path
+
+    def put(self, row: dict) -> None:
+        import pickle
+
+        with open(self.path, "wb") as file:
+            pickle.dump(row, file)
+
+
+def _run_baseline(python: str, kind: str, case_file: Path, setting: float,
+                  lead_in: float) -> dict:
+    import pickle
+    import subprocess
+
+    out = case_file.with_suffix(f".{kind}_{setting:g}.pickle")
+    env = dict(os.environ, BENCH_SPEED_BASELINE="1", RAILCOSIM_REUSE="1", RAILCOSIM_NUMBA="1")
+    subprocess.run([python, __file__, "--job", kind, str(case_file), repr(setting),
+                    repr(lead_in), str(out)], check=True, env=env)
+    with open(out, "rb") as file:
+        row = pickle.load(file)
+    row["variant"] = "old"
+    wall = row.get("wall")
+    print(f"  {kind} baseline {setting:g}: "
+          f"{f'{wall:.2f} s' if wall is not None else row}", file=sys.stderr, flush=True)
+    return row
+
+
+def _run(ctx, kind: str, case_file: Path, variant: str, setting: float, lead_in: float,
+         baseline: tuple[str, Path] | None = None) -> dict:
     import queue as queues
+
+    if baseline is not None and variant == "old":
+        return _run_baseline(baseline[0], kind, baseline[1], setting, lead_in)
 
     queue = ctx.Queue()
     proc = ctx.Process(target=_job, args=(kind, str(case_file), variant, setting, lead_in,
@@ -273,7 +324,22 @@ def main() -> None:
     ap.add_argument("--no-profile", action="store_true")
     ap.add_argument("--no-monolithic", action="store_true")
     ap.add_argument("--work-dir", type=Path, default=None)
+    ap.add_argument("--acceleration", nargs="+", choices=("iqn-ils", "newton", "auto"),
+                    default=None)
+    ap.add_argument("--baseline-python", default=None)
+    ap.add_argument("--make-case", nargs=3, metavar=("NAME", "DIR", "ACCELERATION"),
+                    help=argparse.SUPPRESS)
+    ap.add_argument("--job", nargs=5, metavar=("KIND", "CASE", "SETTING", "LEAD_IN", "OUT"),
+                    help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.make_case:  # in a baseline interpreter: its own FMUs and case file
+        name, folder, acceleration = args.make_case
+        print(_case_file(Path(folder), name, None if acceleration == "-" else acceleration))
+        return
+    if args.job:
+        kind, case_file, setting, lead_in, out = args.job
+        _job_body(kind, case_file, "old", float(setting), float(lead_in), _PickleQueue(out))
+        return
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"
 
@@ -284,58 +350,81 @@ def main() -> None:
           f"{os.getloadavg()[2]:.2f} (1, 5, 15 min) on {os.cpu_count()} cores")
     for name in args.cases:
         stop, lead_in, _, _ = CASES[name]
-        case_file = _case_file(work, name)
-        from railcosim.reference import load_reference_case
-        from railcosim.reference.monolithic import load_model
+        for acceleration in args.acceleration or [None]:
+            _bench_case(ctx, work, name, stop, lead_in, acceleration, args)
 
-        started = time.perf_counter()
-        model = load_model(load_reference_case(case_file))
-        print(f"\n## {name}: {model.n_modes} modes, {stop:g} s simulated (modal model loaded "
-              f"or reduced in {time.perf_counter() - started:.1f} s, not counted)",
-              file=sys.stderr)
-        rows = []
-        if not args.no_monolithic:
-            rows.append(_run(ctx, "monolithic", case_file, "new", 2.5e-5, lead_in))
+
+def _bench_case(ctx, work: Path, name: str, stop: float, lead_in: float,
+                acceleration: str | None, args) -> None:
+    import subprocess
+
+    case_file = _case_file(work, name, acceleration)
+    baseline = None
+    if args.baseline_python:
+        folder = work / "baseline"
+        folder.mkdir(exist_ok=True)
+        made = subprocess.run([args.baseline_python, __file__, "--make-case", name,
+                               str(folder), acceleration or "-"], check=True,
+                              capture_output=True, text=True).stdout.strip().splitlines()
+        baseline = (args.baseline_python, Path(made[-1]))
+    from railcosim.reference import load_reference_case
+    from railcosim.reference.monolithic import load_model
+
+    started = time.perf_counter()
+    model = load_model(load_reference_case(case_file))
+    print(f"\n## {name} ({acceleration or 'case default coupling'}): {model.n_modes} modes, "
+          f"{stop:g} s simulated (modal model loaded "
+          f"or reduced in {time.perf_counter() - started:.1f} s, not counted)",
+          file=sys.stderr)
+    rows = []
+    if not args.no_monolithic:
+        rows.append(_run(ctx, "monolithic", case_file, "new", 2.5e-5, lead_in))
+    for variant in ("old", "new"):
+        rows.append(_run(ctx, "cosim", case_file, variant, 1e-4, lead_in, baseline))
+    if not args.no_monolithic:
         for variant in ("old", "new"):
-            rows.append(_run(ctx, "cosim", case_file, variant, 1e-4, lead_in))
-        if not args.no_monolithic:
-            for variant in ("old", "new"):
-                rows.append(_run(ctx, "monolithic", case_file, variant, 1e-4, lead_in))
-        profiles = [] if args.no_profile else [
-            _run(ctx, "profile", case_file, variant, 1e-4, lead_in) for variant in ("old", "new")]
-        inits = [_run(ctx, "instantiate", case_file, v, 0.0, lead_in) for v in ("old", "new")]
-        reference = rows[0] if not args.no_monolithic else None
+            rows.append(_run(ctx, "monolithic", case_file, variant, 1e-4, lead_in,
+                             baseline))
+    profiles = [] if args.no_profile else [
+        _run(ctx, "profile", case_file, variant, 1e-4, lead_in) for variant in ("old", "new")]
+    inits = [_run(ctx, "instantiate", case_file, v, 0.0, lead_in, baseline)
+             for v in ("old", "new")]
+    reference = rows[0] if not args.no_monolithic else None
 
-        print(f"\n### {name}: {model.n_modes} modes, {stop:g} s simulated\n")
-        print("| run | path | wall s | real-time factor | steps | passes (Newton its) / step "
-              "| force error vs tight monolithic | peak force | peak rail z | peak sleeper a |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
-        for row in rows:
-            label = ("co-simulation 1e-4 s" if row["kind"] == "cosim"
-                     else f"monolithic max_step {row['setting']:g} s")
-            accuracy = _accuracy(row, reference, lead_in) if reference else "- | - | - | -"
-            print(f"| {label} | {row['variant']} | {row['wall']:.2f} | {row['wall'] / stop:.2f} "
-                  f"| {row['steps']} | {row['passes']:.2f} | {accuracy} |")
-        pairs = [(r["kind"], r["setting"]) for r in rows]
-        for kind, setting in sorted(set(pairs)):
-            same = [r for r in rows if (r["kind"], r["setting"]) == (kind, setting)]
-            old = [r for r in same if r["variant"] == "old"]
-            new = [r for r in same if r["variant"] == "new"]
-            if old and new:
-                print(f"\n{kind} {setting:g}: old / new wall {old[0]['wall'] / new[0]['wall']:.2f}"
-                      f"; largest difference of the recorded series, new vs old (relative to "
-                      f"the peak): {_agreement(new[0], old[0]):.1e}")
-        if profiles:
-            print("\nper pass, microseconds (under cProfile: inflated, read as shares)\n")
-            print("| part | old | new |")
-            print("|---|---|---|")
-            for label, _ in PARTS:
-                print(f"| {label} | {profiles[0]['parts'][label]:.0f} | "
-                      f"{profiles[1]['parts'][label]:.0f} |")
-        print("\nFMU instantiation to the end of initialisation (s, warm cache): "
-              + ", ".join(f"{v}: " + ", ".join(f"{k} {s:.2f}" for k, s in row.items()
-                                               if k not in ("kind", "variant", "setting"))
-                          for v, row in zip(("old", "new"), inits, strict=True)))
+    old = ("the baseline " + args.baseline_python if baseline
+           else "RAILCOSIM_REUSE=0 RAILCOSIM_NUMBA=0")
+    print(f"\n### {name} ({acceleration or 'case default coupling'}): {model.n_modes} "
+          f"modes, {stop:g} s simulated; old = "
+          f"{old}\n")
+    print("| run | path | wall s | real-time factor | steps | passes (Newton its) / step "
+          "| force error vs tight monolithic | peak force | peak rail z | peak sleeper a |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    for row in rows:
+        label = ("co-simulation 1e-4 s" if row["kind"] == "cosim"
+                 else f"monolithic max_step {row['setting']:g} s")
+        accuracy = _accuracy(row, reference, lead_in) if reference else "- | - | - | -"
+        print(f"| {label} | {row['variant']} | {row['wall']:.2f} | {row['wall'] / stop:.2f} "
+              f"| {row['steps']} | {row['passes']:.2f} | {accuracy} |")
+    pairs = [(r["kind"], r["setting"]) for r in rows]
+    for kind, setting in sorted(set(pairs)):
+        same = [r for r in rows if (r["kind"], r["setting"]) == (kind, setting)]
+        old = [r for r in same if r["variant"] == "old"]
+        new = [r for r in same if r["variant"] == "new"]
+        if old and new:
+            print(f"\n{kind} {setting:g}: old / new wall {old[0]['wall'] / new[0]['wall']:.2f}"
+                  f"; largest difference of the recorded series, new vs old (relative to "
+                  f"the peak): {_agreement(new[0], old[0]):.1e}")
+    if profiles:
+        print("\nper pass, microseconds (under cProfile: inflated, read as shares)\n")
+        print("| part | old | new |")
+        print("|---|---|---|")
+        for label, _ in PARTS:
+            print(f"| {label} | {profiles[0]['parts'][label]:.0f} | "
+                  f"{profiles[1]['parts'][label]:.0f} |")
+    print("\nFMU instantiation to the end of initialisation (s, warm cache): "
+          + ", ".join(f"{v}: " + ", ".join(f"{k} {s:.2f}" for k, s in row.items()
+                                           if k not in ("kind", "variant", "setting"))
+                      for v, row in zip(("old", "new"), inits, strict=True)))
 
 
 if __name__ == "__main__":
