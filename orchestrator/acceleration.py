@@ -24,9 +24,52 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
+
+_GUFUNCS: Any = None  # the gufuncs behind np.linalg.lstsq / solve, called without the wrapper
+try:
+    import numpy.linalg._linalg as _numpy_linalg
+    from numpy.linalg import _umath_linalg
+
+    _LSTSQ_ERROR = _numpy_linalg._raise_linalgerror_lstsq  # type: ignore[attr-defined]
+    _SINGULAR_ERROR = _numpy_linalg._raise_linalgerror_singular  # type: ignore[attr-defined]
+    _GUFUNCS = _umath_linalg
+except (ImportError, AttributeError):  # pragma: no cover - another numpy: its wrappers then
+    pass
+_EPS = float(np.finfo(float).eps)
+
+
+def least_squares(v: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.linalg.lstsq(v, b, rcond=None)[0] for a real matrix v (m x n, m, n >= 1) and a
+    vector b, bit for bit: the same LAPACK routine with the same rcond (eps max(m, n)) and the
+    same floating-point error handling, without the wrapper's checks and conversions (they cost
+    about 9 of its 16 us on the master's few unknowns)."""
+    if _GUFUNCS is None or v.dtype != np.float64 or b.dtype != np.float64:
+        return np.linalg.lstsq(v, b, rcond=None)[0]
+    m, n = v.shape
+    with np.errstate(call=_LSTSQ_ERROR, invalid="call", over="ignore",
+                     divide="ignore", under="ignore"):
+        x = _GUFUNCS.lstsq(v, b[:, np.newaxis], _EPS * max(n, m),
+                                signature="ddd->ddid")[0]
+    return x[:, 0]
+
+
+def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.linalg.solve(a, b) for a real square matrix a and a vector b, bit for bit (the same
+    LAPACK gesv and error handling: a singular a is a LinAlgError), without the wrapper."""
+    if _GUFUNCS is None or a.dtype != np.float64 or b.dtype != np.float64 or \
+            a.ndim != 2 or b.ndim != 1 or a.shape[0] != a.shape[1]:
+        return np.linalg.solve(a, b)
+    with np.errstate(call=_SINGULAR_ERROR, invalid="call", over="ignore",
+                     divide="ignore", under="ignore"):
+        return _GUFUNCS.solve1(a, b, signature="dd->d")
+
+
+def _norm(vector: np.ndarray) -> float:
+    """np.linalg.norm of a real vector, bit for bit (sqrt of its dot product)."""
+    return math.sqrt(vector.dot(vector))
 
 
 class ConstantRelaxation:
@@ -169,7 +212,7 @@ class IQNILS:
         if columns is not None:
             v, w = self._filter(*columns)
             if v.shape[1] > 0:
-                coefficients = np.linalg.lstsq(v, -residual, rcond=None)[0]
+                coefficients = least_squares(v, -residual)
                 return image + w @ coefficients
         return x + self.initial_relaxation * residual
 
@@ -250,7 +293,7 @@ class JacobianIQN(IQNILS):
 
     def update(self, x: np.ndarray, image: np.ndarray) -> np.ndarray:
         residual = image - x
-        norm = float(np.linalg.norm(residual))
+        norm = _norm(residual)
         if self._prior is not None and self._used_prior and norm >= self._previous_norm:
             self._drop_prior()  # the last update with the prior made things worse
         self._previous_norm = norm
@@ -265,11 +308,11 @@ class JacobianIQN(IQNILS):
         if columns is not None:
             v, w = self._filter(*columns)
             if v.shape[1] > 0:
-                coefficients = np.linalg.lstsq(v, -residual, rcond=None)[0]
+                coefficients = least_squares(v, -residual)
                 rest = -residual - v @ coefficients
                 step = (w - v) @ coefficients
         try:
-            step = step + np.linalg.solve(self._prior, rest)
+            step = step + solve(self._prior, rest)
         except np.linalg.LinAlgError:
             self._drop_prior()
             self._residuals.pop()

@@ -27,6 +27,11 @@ from fmpy.fmi2 import (
     fmi2CallbackFunctions,
     fmi2CallbackLoggerTYPE,
     fmi2Discard,
+    fmi2FMUstate,
+    fmi2Real,
+    fmi2True,
+    fmi2ValueReference,
+    fmi2Warning,
 )
 
 from . import (
@@ -40,6 +45,10 @@ from .slave import Capabilities, VariableInfo
 _STATUS_LEVEL = [logging.DEBUG, logging.WARNING, logging.WARNING, logging.ERROR, logging.CRITICAL,
                  logging.INFO]
 fmu_log = logging.getLogger("railcosim_orchestrator.fmu")
+
+_BUFFER_LIMIT = 256
+"""Most value-reference lists per instance that get their own preallocated ctypes arrays (the
+master uses a few fixed lists; a host calling with ever new lists takes fmpy's path)."""
 
 
 def _log_message(environment, instance_name, status, category, message) -> None:
@@ -259,6 +268,51 @@ class FmuSlave:
             # caller holds this instance and frees it
             interrupts.leave_call(raise_pending=False)
         self._freed = False
+        self._direct = self._direct_functions()
+        # value references -> (their ctypes array, count, a ctypes array for the values)
+        self._real_buffers: dict[tuple[int, ...], tuple[Any, int, Any]] = {}
+
+    def _direct_functions(self) -> dict[str, Any] | None:
+        """fmpy's ctypes functions of the hot calls, for calling them directly with arrays
+        kept per value-reference list (fmpy builds both arrays and goes through two Python
+        layers at every call: about 1.5 us per call of the master's loop); None, so that
+        every call goes through fmpy, if fmpy logs its calls (fmiCallLogger) or lacks one."""
+        fmu = self._fmu
+        functions = getattr(fmu, "_functions", None)
+        names = ("fmi2SetReal", "fmi2GetReal", "fmi2DoStep", "fmi2GetFMUstate",
+                 "fmi2SetFMUstate", "fmi2FreeFMUstate")
+        if getattr(fmu, "fmiCallLogger", None) is not None or not isinstance(functions, dict) \
+                or not all(name in functions for name in names):
+            return None
+        return {name: functions[name] for name in names}
+
+    def _real_buffer(self, vrs: Sequence[int]) -> tuple[Any, int, Any] | None:
+        """The preallocated arrays for the value references `vrs`, or None (fmpy's path)."""
+        key = tuple(vrs)
+        buffer = self._real_buffers.get(key)
+        if buffer is None:
+            if len(self._real_buffers) >= _BUFFER_LIMIT:
+                return None
+            count = len(key)
+            buffer = ((fmi2ValueReference * count)(*key), count, (fmi2Real * count)())
+            self._real_buffers[key] = buffer
+        return buffer
+
+    def _direct_call(self, what: str, function: Any, *args: Any) -> int:
+        """`function`(component, *args) as fmpy calls it: a status above fmi2Warning is an
+        FMICallException, and every error an FmuCallError worded as `_call` words it."""
+        interrupts.enter_call()
+        try:
+            status = function(self._fmu.component, *args)
+            if status > fmi2Warning:
+                raise FMICallException(function=what, status=status)
+            return status
+        except FMICallException as error:
+            raise FmuCallError(f"FMU '{self.name}': {error}") from error
+        except Exception as error:
+            raise FmuCallError(f"FMU '{self.name}': {what} failed: {error}") from error
+        finally:
+            interrupts.leave_call()
 
     @classmethod
     def load(cls, path: str | Path, name: str | None = None) -> FmuSlave:
@@ -330,9 +384,30 @@ class FmuSlave:
         self._call("fmi2ExitInitializationMode", self._fmu.exitInitializationMode)
 
     def set_real(self, vrs: Sequence[int], values: Sequence[float]) -> None:
+        direct = self._direct
+        if direct is not None:
+            try:
+                refs, count, array = self._real_buffer(vrs)  # type: ignore[misc]
+                if len(values) != count:
+                    raise ValueError("not one value per value reference")
+                array[:] = values
+            except Exception:  # noqa: S110 - fmpy's path raises (or not) as it always did
+                pass
+            else:
+                self._direct_call("fmi2SetReal", direct["fmi2SetReal"], refs, count, array)
+                return
         self._call("fmi2SetReal", self._fmu.setReal, vrs, values)
 
     def get_real(self, vrs: Sequence[int]) -> list[float]:
+        direct = self._direct
+        if direct is not None:
+            try:
+                refs, count, array = self._real_buffer(vrs)  # type: ignore[misc]
+            except Exception:  # noqa: S110 - fmpy's path raises as it always did
+                pass
+            else:
+                self._direct_call("fmi2GetReal", direct["fmi2GetReal"], refs, count, array)
+                return array[:]
         return self._call("fmi2GetReal", self._fmu.getReal, vrs)
 
     def set_value(self, variable: VariableInfo, value: Any) -> None:
@@ -355,10 +430,17 @@ class FmuSlave:
                    orders, values)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
+        direct = self._direct
         interrupts.enter_call()
         try:
-            self._fmu.doStep(currentCommunicationPoint=current_time,
-                             communicationStepSize=step_size)
+            if direct is None:
+                self._fmu.doStep(currentCommunicationPoint=current_time,
+                                 communicationStepSize=step_size)
+            else:
+                status = direct["fmi2DoStep"](self._fmu.component, current_time, step_size,
+                                              fmi2True)
+                if status > fmi2Warning:
+                    raise FMICallException(function="fmi2DoStep", status=status)
         except FMICallException as error:
             if error.status == fmi2Discard:
                 # fmi2Terminated is not consulted: pythonfmu reports it true after every
@@ -372,13 +454,26 @@ class FmuSlave:
         return True
 
     def get_state(self) -> Any:
-        return self._call("fmi2GetFMUstate", self._fmu.getFMUstate)
+        direct = self._direct
+        if direct is None:
+            return self._call("fmi2GetFMUstate", self._fmu.getFMUstate)
+        state = fmi2FMUstate()
+        self._direct_call("fmi2GetFMUstate", direct["fmi2GetFMUstate"], byref(state))
+        return state
 
     def set_state(self, state: Any) -> None:
-        self._call("fmi2SetFMUstate", self._fmu.setFMUstate, state)
+        direct = self._direct
+        if direct is None:
+            self._call("fmi2SetFMUstate", self._fmu.setFMUstate, state)
+        else:
+            self._direct_call("fmi2SetFMUstate", direct["fmi2SetFMUstate"], state)
 
     def free_state(self, state: Any) -> None:
-        self._call("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
+        direct = self._direct
+        if direct is None:
+            self._call("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
+        else:
+            self._direct_call("fmi2FreeFMUstate", direct["fmi2FreeFMUstate"], byref(state))
 
     def terminate(self) -> None:
         # a held signal waits: the master terminates and frees all slaves in one go

@@ -159,6 +159,7 @@ class _SlaveBlock:
         self.constant = np.zeros(shape)
         self.value_refs: list[int] = []
         self._targets: list[tuple[int, int]] = []  # (row, col) of each value read
+        self._rows = self._cols = np.zeros(0, dtype=int)
         if declared is None:
             return
         for name in declared.independent:
@@ -175,6 +176,8 @@ class _SlaveBlock:
                 else:
                     self.value_refs.append(variables[d.variable].value_reference)
                     self._targets.append((a, b))
+        self._rows = np.array([a for a, _ in self._targets], dtype=int)
+        self._cols = np.array([b for _, b in self._targets], dtype=int)
 
     @property
     def declares(self) -> bool:
@@ -184,8 +187,11 @@ class _SlaveBlock:
         """The block with the values read (non-finite values count as unknown: zero)."""
         block = self.constant.copy()
         if values is not None:
-            for (a, b), value in zip(self._targets, values, strict=True):
-                block[a, b] = value if math.isfinite(value) else 0.0
+            if len(values) != len(self._targets):
+                raise ValueError(f"{len(values)} values for {len(self._targets)} derivatives")
+            if self._targets:
+                read = np.array(values, dtype=float)
+                block[self._rows, self._cols] = np.where(np.isfinite(read), read, 0.0)
         return block
 
     def unknown(self, values: Sequence[float] | None) -> np.ndarray:
@@ -219,6 +225,25 @@ class InterfaceJacobian:
         self.outputs = list(outputs)
         self.tear = np.asarray(tear, dtype=int)
         self.n_sources = n_sources
+        # per slave with connected outputs: (j, its block, output indices, the input
+        # sensitivities' part known from the structure (rows of the iterate's inputs), the
+        # (row, source) of the inputs fed fresh outputs); `complete` per pattern of zeros
+        position = {int(k): p for p, k in enumerate(self.tear)}
+        self._plans = []
+        for j, block in enumerate(self.blocks):
+            idx, reads_guess = self.inputs[j]
+            ks = self.outputs[j]
+            if not len(ks):
+                continue
+            template = np.zeros((len(idx), len(self.tear)))
+            fresh = []
+            for b, (k, guess) in enumerate(zip(idx, reads_guess, strict=True)):
+                if guess:
+                    template[b, position[int(k)]] = 1.0
+                else:
+                    fresh.append((b, int(k)))
+            self._plans.append((j, block, ks, template, fresh))
+        self._complete: dict[tuple, bool] = {}
 
     @classmethod
     def build(cls, slaves: Sequence, input_names: Sequence[Sequence[str]],
@@ -244,7 +269,38 @@ class InterfaceJacobian:
         return [] if block is None else block.value_refs
 
     def assemble(self, values: Sequence[Sequence[float] | None]) -> tuple[np.ndarray, bool]:
-        """(d G / d x over the tear variables, complete) from the values read per slave."""
+        """(d G / d x over the tear variables, complete) from the values read per slave.
+
+        The numbers as `assemble_full` computes them (the same products in the same order);
+        `complete` from it once per pattern of zero and non-finite entries (all it depends on).
+        """
+        total = np.zeros((self.n_sources, len(self.tear)))
+        pattern = []
+        for j, block, ks, template, fresh in self._plans:
+            d_in = template.copy()
+            for b, k in fresh:
+                d_in[b] = total[k]
+            if block is None:
+                block_values = np.zeros((len(ks), len(d_in)))
+                finite: bytes | None = None
+            else:
+                block_values = block.matrix(values[j])
+                finite = None if values[j] is None else bytes(
+                    math.isfinite(value) for value in values[j])  # type: ignore[union-attr]
+            total[ks] = block_values @ d_in
+            pattern.append(((d_in != 0).tobytes(), (block_values != 0).tobytes(), finite))
+        key = tuple(pattern)
+        complete = self._complete.get(key)
+        if complete is None:
+            complete = self.assemble_full(values)[1]
+            if len(self._complete) < 64:
+                self._complete[key] = complete
+        return total[self.tear], complete
+
+    def assemble_full(self, values: Sequence[Sequence[float] | None]
+                      ) -> tuple[np.ndarray, bool]:
+        """`assemble` worked out from scratch, the unknown entries propagated with the
+        numbers."""
         n_tear = len(self.tear)
         position = {int(k): p for p, k in enumerate(self.tear)}
         total = np.zeros((self.n_sources, n_tear))

@@ -217,9 +217,12 @@ class Master:
         self._jacobian = InterfaceJacobian.build(
             self.slaves, self._input_names, [(idx, guess) for _, idx, guess in self._inputs],
             self._sources, [ks for _, ks in self._outputs], self._tear, self._modes)
+        self._jacobian_available = self._jacobian.available
+        # per slave, what one pass does with it (`_evaluate`), worked out once
+        self._passes = [self._pass_plan(j) for j in range(len(self.slaves))]
         acceleration = self.settings.acceleration
         if acceleration == "auto":
-            acceleration = "newton" if self._jacobian.available else "iqn-ils"
+            acceleration = "newton" if self._jacobian_available else "iqn-ils"
         self.acceleration = acceleration
         """The accelerator in use ('auto' resolved)."""
         # newton: the last assembled interface Jacobian (unscaled), whether it is complete,
@@ -301,6 +304,15 @@ class Master:
         self._records: list[tuple[Slave, list[int]]] = [
             (self._slave_by_name[s], [vr for _, vr in items]) for s, items in grouped.items()]
         self._record_names = [f"{s}.{v}" for s, items in grouped.items() for v, _ in items]
+
+    def _pass_plan(self, j: int) -> tuple:
+        """(slave, input vrs, their source indices, which read the iterate, 'guess' / 'fresh' /
+        'mixed', input mode, output vrs, their source indices, step-Jacobian vrs) of slave j."""
+        vrs, idx, reads_guess = self._inputs[j]
+        source = "guess" if reads_guess.all() else "fresh" if not reads_guess.any() else "mixed"
+        out_vrs, ks = self._outputs[j]
+        return (self.slaves[j], vrs, idx, reads_guess, source, self._modes[j], out_vrs, ks,
+                self._jacobian.value_refs(j))
 
     @property
     def interface_names(self) -> list[str]:
@@ -390,11 +402,16 @@ class Master:
         appended to it (None for a slave that declares none).
         """
         fresh = guess.copy()
-        for j, slave in enumerate(self.slaves):
-            vrs, idx, reads_guess = self._inputs[j]
-            mode = self._modes[j]
+        for slave, vrs, idx, reads_guess, source, mode, out_vrs, ks, jac_vrs in self._passes:
             if vrs:
-                values = np.where(reads_guess, guess[idx], fresh[idx])
+                # np.where(reads_guess, guess[idx], fresh[idx]), without the where when every
+                # input reads the same array (the same values)
+                if source == "guess":
+                    values = guess[idx]
+                elif source == "fresh":
+                    values = fresh[idx]
+                else:
+                    values = np.where(reads_guess, guess[idx], fresh[idx])
                 if mode == "end-of-step":
                     slave.set_real(vrs, values.tolist())
                 elif mode == "step-mean":
@@ -410,11 +427,9 @@ class Master:
                 return None, slave.name
             if vrs and mode == "step-mean":
                 slave.set_real(vrs, values.tolist())  # outputs at t + h see the inputs there
-            out_vrs, ks = self._outputs[j]
             if out_vrs:
                 fresh[ks] = slave.get_real(out_vrs)
             if jacobian is not None:
-                jac_vrs = self._jacobian.value_refs(j)
                 jacobian.append(slave.get_real(jac_vrs) if jac_vrs else None)
         return fresh, ""
 
@@ -448,7 +463,7 @@ class Master:
         residual = math.inf
         # the FMUs' step Jacobians are read in the first pass of an attempt (newton), every
         # jacobian_interval steps of the same size
-        wants_jacobian = hasattr(acc, "set_jacobian") and self._jacobian.available
+        wants_jacobian = hasattr(acc, "set_jacobian") and self._jacobian_available
         memo = self._jacobian_memo
         if wants_jacobian and memo is not None and memo[2] == hf and (
                 self._jacobian_age < self.settings.jacobian_interval):

@@ -12,7 +12,7 @@ from __future__ import annotations
 import csv
 import re
 from collections.abc import Sequence
-from dataclasses import astuple, dataclass, fields
+from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +21,12 @@ import numpy as np
 from .master import StepStats
 
 STEP_FIELDS = [f.name for f in fields(StepStats)]
+
+
+def _row(stats: StepStats) -> tuple:
+    """The fields of `stats` in STEP_FIELDS order: dataclasses.astuple without its deep copy
+    (every field is an int or a float; astuple cost about 9 us per step)."""
+    return tuple([getattr(stats, name) for name in STEP_FIELDS])
 
 
 @dataclass
@@ -110,9 +116,10 @@ class Recorder:
             self._files[0].flush()
 
     def record_step(self, stats: StepStats) -> None:
-        self._steps.append(astuple(stats))
+        row = _row(stats)
+        self._steps.append(row)
         if self._steps_writer is not None:
-            self._steps_writer.writerow([repr(v) for v in astuple(stats)])
+            self._steps_writer.writerow([repr(v) for v in row])
             self._files[1].flush()
 
     def result(self) -> Result:

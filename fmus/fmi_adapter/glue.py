@@ -113,6 +113,12 @@ class _Glue:
         self.init_failure: str | None = None
         self.types: dict[int, str] = {}
         self.announced = False
+        # the core's own getters and setters by value reference (with the variable's name),
+        # and per (type, value-reference list) the checked entries of the vectorised path
+        self.getters: dict[int, tuple[str, Callable[[], Any]]] = {}
+        self.setters: dict[int, tuple[str, Callable[[Any], None]]] = {}
+        self.readers: dict[tuple[str, tuple[Any, ...]], tuple[Any, ...] | None] = {}
+        self.writers: dict[tuple[str, tuple[Any, ...]], tuple[Any, ...] | None] = {}
 
     def log(self, message: str, status: Fmi2Status) -> None:
         # The FMI logger takes a printf-style format string: escape '%' in our text.
@@ -143,6 +149,9 @@ def attach(slave: Fmi2Slave, core: Any) -> None:
         )
         slave.register_variable(variable)
         glue.types[variable.value_reference] = spec.type
+        glue.getters[variable.value_reference] = (spec.name, getter)
+        if setter is not None and spec.causality == "input":
+            glue.setters[variable.value_reference] = (spec.name, setter)
         if spec.unit is not None:
             slave.variable_units[spec.name] = spec.unit
 
@@ -167,6 +176,14 @@ def _announcing(function: Callable[..., Any]) -> Callable[..., Any]:
     return call
 
 
+def _read_failed(name: str, fallback: Any, error: Exception) -> str:
+    return f"reading {name} failed, {fallback!r} returned: {error}"
+
+
+def _set_failed(name: str, value: Any, error: Exception) -> str:
+    return f"setting {name} = {value!r} ignored: {error}"
+
+
 def _guarded_getter(glue: _Glue, spec: VariableSpec, getter: Callable[[], Any]):
     fallback = _NOT_READABLE[spec.type]
 
@@ -174,7 +191,7 @@ def _guarded_getter(glue: _Glue, spec: VariableSpec, getter: Callable[[], Any]):
         try:
             return getter()
         except Exception as error:  # never raise into pythonfmu (fmi2Fatal)
-            glue.error(f"reading {spec.name} failed, {fallback!r} returned: {error}")
+            glue.error(_read_failed(spec.name, fallback, error))
             return fallback
 
     return get
@@ -185,7 +202,7 @@ def _guarded_setter(glue: _Glue, name: str, setter: Callable[[Any], None]):
         try:
             setter(value)
         except Exception as error:  # never raise into pythonfmu (fmi2Fatal)
-            glue.error(f"setting {name} = {value!r} ignored: {error}")
+            glue.error(_set_failed(name, value, error))
 
     return set_value
 
@@ -208,8 +225,56 @@ def _set_refusal(glue: _Glue, variable: Any, value: Any) -> str | None:
     return None
 
 
+_CACHE_LIMIT = 64
+"""Most value-reference lists per instance and direction that the vectorised path keeps
+checked entries for (a host that calls with ever new lists takes the per-variable path)."""
+
+
+def _checked(cache: dict, kind: str, vrs: Any, entry: Callable[[Any], Any]) -> Any:
+    """The cached entries of the value references `vrs` (a list, as pythonfmu passes them)
+    for the vectorised path, or None if one of them needs the per-variable path's checks
+    (unknown, of another type, not an input: the path that words the error)."""
+    if type(vrs) is not list:
+        return None
+    key = (kind, tuple(vrs))
+    try:
+        return cache[key]
+    except KeyError:
+        pass
+    except TypeError:  # an unhashable value reference
+        return None
+    entries: list[tuple[Any, ...]] = []
+    for vr in key[1]:
+        found = entry(vr)
+        if found is None:
+            break
+        entries.append((vr, *found))
+    checked = tuple(entries) if len(entries) == len(key[1]) else None
+    if len(cache) < _CACHE_LIMIT:
+        cache[key] = checked
+    return checked
+
+
 def _set(slave: Fmi2Slave, kind: str, function: str, vrs: Any, values: Any) -> None:
     glue: _Glue = slave.fmi
+    if glue.mode is not Mode.TERMINATED and type(values) is list:
+        # inputs of this type only, checked once per list: no refusal applies before
+        # fmi2Terminate (FMI 2.0 4.2.4), so the values go straight to the core's setters
+        entries = _checked(glue.writers, kind, vrs, lambda vr: glue.setters.get(vr) if (
+            glue.types.get(vr) == kind and vr in slave.vars) else None)
+        if entries is not None and len(entries) == len(values):
+            convert = _CONVERT[kind]
+            for (vr, name, setter), value in zip(entries, values, strict=True):
+                try:
+                    value = convert(value)
+                    try:
+                        setter(value)
+                    except Exception as error:  # never raise into pythonfmu (fmi2Fatal)
+                        glue.error(_set_failed(name, value, error))
+                except Exception as error:  # never raise into pythonfmu
+                    glue.error(f"{function}: value reference {vr!r} = {value!r} ignored: "
+                               f"{error}")
+            return
     try:
         pairs = list(zip(vrs, values, strict=True))
     except Exception as error:  # never raise into pythonfmu
@@ -241,6 +306,24 @@ def _get(slave: Fmi2Slave, kind: str, function: str, vrs: Any) -> list[Any]:
     glue: _Glue = slave.fmi
     fallback = _NOT_READABLE[kind]
     result: list[Any] = []
+    # variables of this type only, checked once per list: the core's getters directly
+    entries = _checked(glue.readers, kind, vrs, lambda vr: glue.getters.get(vr) if (
+        glue.types.get(vr) == kind and vr in slave.vars) else None)
+    if entries is not None:
+        convert = _CONVERT[kind]
+        for vr, name, getter in entries:
+            try:
+                try:
+                    value = getter()
+                except Exception as error:  # never raise into pythonfmu (fmi2Fatal)
+                    glue.error(_read_failed(name, fallback, error))
+                    value = fallback
+                result.append(convert(value))
+            except Exception as error:  # never raise into pythonfmu
+                glue.error(f"{function}: value reference {vr!r} unreadable, {fallback!r} "
+                           f"returned: {error}")
+                result.append(fallback)
+        return result
     try:
         references = list(vrs)
     except Exception as error:  # never raise into pythonfmu
