@@ -347,11 +347,14 @@ def extrapolate(times: Sequence[float], values: Sequence[np.ndarray], time: floa
     used = min(order, len(times) - 1) + 1
     ts = list(times)[-used:]
     ys = list(values)[-used:]
-    result = np.zeros_like(ys[-1], dtype=float)
+    result: np.ndarray | None = None
     for i, (ti, yi) in enumerate(zip(ts, ys, strict=True)):
         weight = 1.0
         for j, tj in enumerate(ts):
             if j != i:
                 weight *= (time - tj) / (ti - tj)
-        result = result + weight * yi
+        term = weight * np.asarray(yi, dtype=float)
+        # 0.0 + the first term: what adding it to zeros gives (-0.0 becomes 0.0)
+        result = 0.0 + term if result is None else result + term
+    assert result is not None  # at least one point
     return result

@@ -72,7 +72,7 @@ def leave_call(raise_pending: bool = True) -> None:
     :func:`stop_signals`, raises it)."""
     global _calls_in_progress
     _calls_in_progress -= 1
-    if raise_pending:
+    if raise_pending and _pending is not None:  # (the test of raise_pending_signal, inlined)
         raise_pending_signal()
 
 

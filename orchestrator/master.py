@@ -112,6 +112,8 @@ class _Attempt:
     reason: str = ""
     discarded: bool = False
     values: np.ndarray | None = None
+    end: float = math.nan
+    """float(t + h) of the attempt (computed once: Fraction sums cost microseconds)."""
 
 
 @dataclass
@@ -451,8 +453,8 @@ class Master:
 
     def _iterate(self, t: Fraction, h: Fraction, states: Sequence[Any],
                  at_start: bool) -> _Attempt:
-        tf, hf = float(t), float(h)
-        guess = self._predict(float(t + h))
+        tf, hf, end = float(t), float(h), float(t + h)
+        guess = self._predict(end)
         tear = self._tear
         x = guess[tear]
         start = np.abs(self.values[tear])
@@ -483,14 +485,14 @@ class Master:
                 return _Attempt(False, iteration, residual,
                                 f"FMU '{discarded_by}' returned fmi2Discard", discarded=True)
             image = fresh[tear]
-            if not np.all(np.isfinite(fresh)):
+            if not np.isfinite(fresh).all():
                 return _Attempt(False, iteration, residual, "non-finite interface values")
             # convergence test: |G(x) - x| <= atol + rtol * max(|x(t)|, |x|, |G(x)|)
             tolerance = self._atol + self._rtol * np.maximum(start, np.maximum(np.abs(x),
                                                                                np.abs(image)))
-            residual = float(np.max(np.abs(image - x) / tolerance)) if len(tear) else 0.0
+            residual = float((np.abs(image - x) / tolerance).max()) if len(tear) else 0.0
             if residual <= 1.0:
-                return _Attempt(True, iteration, residual, values=fresh)
+                return _Attempt(True, iteration, residual, values=fresh, end=end)
             if weights is None:
                 # scaling of the accelerator's variables, fixed over the step so that the
                 # secant information stays consistent: the tolerance at the largest magnitude
@@ -573,7 +575,7 @@ class Master:
                 total += attempt.iterations
                 if attempt.converged:
                     assert attempt.values is not None  # a converged attempt has its values
-                    estimate, variable = self._estimate(float(t + h), attempt.values)
+                    estimate, variable = self._estimate(attempt.end, attempt.values)
                     if not (controlled and estimate > 1.0):
                         break
                     # converged, but the interface is not resolved by this step
