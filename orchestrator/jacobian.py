@@ -185,14 +185,21 @@ class _SlaveBlock:
 
     def matrix(self, values: Sequence[float] | None) -> np.ndarray:
         """The block with the values read (non-finite values count as unknown: zero)."""
+        return self.matrix_and_finite(values)[0]
+
+    def matrix_and_finite(self, values: Sequence[float] | None
+                          ) -> tuple[np.ndarray, bytes | None]:
+        """`matrix`, and which values were finite (None without values)."""
         block = self.constant.copy()
-        if values is not None:
-            if len(values) != len(self._targets):
-                raise ValueError(f"{len(values)} values for {len(self._targets)} derivatives")
-            if self._targets:
-                read = np.array(values, dtype=float)
-                block[self._rows, self._cols] = np.where(np.isfinite(read), read, 0.0)
-        return block
+        if values is None:
+            return block, None
+        if len(values) != len(self._targets):
+            raise ValueError(f"{len(values)} values for {len(self._targets)} derivatives")
+        read = np.array(values, dtype=float).reshape(len(self._targets))
+        finite = np.isfinite(read)
+        if self._targets:
+            block[self._rows, self._cols] = np.where(finite, read, 0.0)
+        return block, finite.tobytes()
 
     def unknown(self, values: Sequence[float] | None) -> np.ndarray:
         mask = ~self.known
@@ -236,12 +243,14 @@ class InterfaceJacobian:
             if not len(ks):
                 continue
             template = np.zeros((len(idx), len(self.tear)))
-            fresh = []
+            fresh_rows, fresh_sources = [], []
             for b, (k, guess) in enumerate(zip(idx, reads_guess, strict=True)):
                 if guess:
                     template[b, position[int(k)]] = 1.0
                 else:
-                    fresh.append((b, int(k)))
+                    fresh_rows.append(b)
+                    fresh_sources.append(int(k))
+            fresh = (np.array(fresh_rows, dtype=int), np.array(fresh_sources, dtype=int))
             self._plans.append((j, block, ks, template, fresh))
         self._complete: dict[tuple, bool] = {}
 
@@ -278,15 +287,14 @@ class InterfaceJacobian:
         pattern = []
         for j, block, ks, template, fresh in self._plans:
             d_in = template.copy()
-            for b, k in fresh:
-                d_in[b] = total[k]
+            rows, sources = fresh
+            if len(rows):
+                d_in[rows] = total[sources]  # copies: the rows as assemble_full sets them
             if block is None:
                 block_values = np.zeros((len(ks), len(d_in)))
                 finite: bytes | None = None
             else:
-                block_values = block.matrix(values[j])
-                finite = None if values[j] is None else bytes(
-                    math.isfinite(value) for value in values[j])  # type: ignore[union-attr]
+                block_values, finite = block.matrix_and_finite(values[j])
             total[ks] = block_values @ d_in
             pattern.append(((d_in != 0).tobytes(), (block_values != 0).tobytes(), finite))
         key = tuple(pattern)
