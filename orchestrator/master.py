@@ -210,6 +210,8 @@ class Master:
         self.start_time = exact(start_time)
         self.stop_time = exact(stop_time)
         self.output_interval = exact(output_interval) if output_interval else None
+        # (t, the first output time after t): valid for every time in [t, that output time)
+        self._output_cache: tuple[Fraction, Fraction] | None = None
         self._max_step = exact(step_control.max_step)
         self._min_step = exact(step_control.smallest_step)
         self._shrink = exact(step_control.shrink_factor)
@@ -517,9 +519,22 @@ class Master:
     def _next_stop(self, until: Fraction) -> Fraction:
         stop = until
         if self.output_interval is not None:
-            k = (self.time - self.start_time) // self.output_interval + 1
-            stop = min(stop, self.start_time + k * self.output_interval)
+            stop = min(stop, self._next_output())
         return stop
+
+    def _next_output(self) -> Fraction:
+        """The first output time after the current time (start + k output_interval).
+
+        Worked out again only when the time has left the interval it was worked out for (no
+        output time lies in between): Fraction division costs microseconds per step."""
+        assert self.output_interval is not None
+        cached = self._output_cache
+        if cached is not None and cached[0] <= self.time < cached[1]:
+            return cached[1]
+        k = (self.time - self.start_time) // self.output_interval + 1
+        following = self.start_time + k * self.output_interval
+        self._output_cache = (self.time, following)
+        return following
 
     def _align(self, h: Fraction) -> Fraction:
         """h, shortened so that the step ends on the grid of multiples of the current step
@@ -718,6 +733,10 @@ class Master:
         """True if the current time is a reporting time (every step without an interval)."""
         if self.output_interval is None:
             return True
+        cached = self._output_cache
+        if cached is not None and cached[0] < self.time <= cached[1]:
+            # no output time lies between cached[0] and cached[1]
+            return self.time == cached[1] or self.time == self.stop_time
         return (self.time - self.start_time) % self.output_interval == 0 or (
             self.time == self.stop_time)
 

@@ -204,3 +204,30 @@ def test_step_rows_equal_astuple():
     assert _row(stats) == dataclasses.astuple(stats)
     assert all(type(a) is type(b) for a, b in zip(_row(stats), dataclasses.astuple(stats),
                                                    strict=True))
+
+
+def test_cached_output_times_equal_the_formula():
+    from fractions import Fraction
+
+    connections = [Connection("a", "y1", "b", "y1"), Connection("a", "y2", "b", "y2"),
+                   Connection("b", "u1", "a", "u1"), Connection("b", "u2", "a", "u2")]
+    master = Master(list(linear_pair()), connections, StepControl(max_step=0.01),
+                    CouplingSettings(), start_time=0.1, stop_time=20.0, output_interval=0.03)
+    start, interval = master.start_time, master.output_interval
+    rng = np.random.default_rng(5)
+    time, hits = start, 0
+    for _ in range(400):
+        # forward by 7.5 ms times 1..5 (output every 30 ms), sometimes back (a restore)
+        time += Fraction(3 * int(rng.integers(1, 6)), 400) if rng.random() > 0.1 else \
+            -Fraction(3 * int(rng.integers(0, 4)), 400)
+        time = min(max(time, start), master.stop_time)
+        master.time = time
+        expected = (time - start) % interval == 0 or time == master.stop_time
+        # first against the cache of the previous time (as after a step), then anew
+        assert master.at_output_time() == expected
+        hits += expected and time < master.stop_time
+        k = (time - start) // interval + 1
+        assert master._next_output() == start + k * interval
+        assert master.at_output_time() == ((time - start) % interval == 0 or
+                                           time == master.stop_time)
+    assert hits > 10  # output times were hit
