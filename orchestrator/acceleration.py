@@ -39,6 +39,11 @@ try:
 except (ImportError, AttributeError):  # pragma: no cover - another numpy: its wrappers then
     pass
 _EPS = float(np.finfo(float).eps)
+_QUICK_ROWS = 8
+"""Up to this many unknowns the IQN-ILS filter's decisions are worked out in Python floats."""
+_DECISION_BAND = 1e-10
+"""|rest| / |column| this close to the filter tolerance: numpy decides (`_kept_quickly`)."""
+_NORM_RANGE = (1e-150, 1e150)
 
 
 def least_squares(v: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -184,15 +189,28 @@ class IQNILS:
     def _filter(self, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Keep the newest columns that are numerically independent (Gram-Schmidt filter).
 
+        The columns kept are all the filter decides: for a few unknowns they are found with
+        Python floats (`_kept_quickly`, several times faster than numpy on 4-element
+        columns), with numpy as before whenever a decision could differ."""
+        keep = self._kept_quickly(v) if v.shape[0] <= _QUICK_ROWS else None
+        if keep is None:
+            keep = self._kept(v)
+        return v[:, keep], w[:, keep]
+
+    def _kept(self, v: np.ndarray) -> list[int]:
+        """The filter's columns by numpy (modified Gram-Schmidt, twice).
+
         Norms as sqrt(c . c): what np.linalg.norm computes for a real vector, bit for bit,
         without its dispatch (a few microseconds per call on these 4-element columns)."""
         basis: list[np.ndarray] = []
         keep: list[int] = []
         for j in range(v.shape[1]):
+            if len(basis) >= v.shape[0]:
+                break  # a full basis: no later column is independent
             column = v[:, j]
             flat = column.ravel(order="K")  # as np.linalg.norm: the same dot product
             norm = math.sqrt(flat.dot(flat))
-            if norm == 0.0 or len(basis) >= v.shape[0]:
+            if norm == 0.0:
                 continue
             rest = column.copy()
             for _ in range(2):  # twice is enough for orthogonality in floating point
@@ -202,7 +220,40 @@ class IQNILS:
             if rest_norm > self.filter_tolerance * norm:
                 basis.append(rest / rest_norm)
                 keep.append(j)
-        return v[:, keep], w[:, keep]
+        return keep
+
+    def _kept_quickly(self, v: np.ndarray) -> list[int] | None:
+        """`_kept`'s columns by the same algorithm in Python floats, or None where a decision
+        could differ from numpy's: a column whose independence ratio |rest| / |column| lies
+        within _DECISION_BAND of the tolerance (the two roundings differ by about 1e-15 in
+        that ratio: a few eps for vectors of this length), a norm outside [1e-150, 1e150]
+        (underflow, overflow) or a value that is not finite. The decisions are then
+        numpy's, so the columns kept, hence the update, are the same bit for bit."""
+        tolerance = self.filter_tolerance
+        rows = v.shape[0]
+        basis: list[list[float]] = []
+        keep: list[int] = []
+        for j, column in enumerate(v.T.tolist()):
+            if len(basis) >= rows:
+                break  # every later column is skipped on both paths
+            norm = math.sqrt(sum([c * c for c in column]))
+            if not _NORM_RANGE[0] < norm < _NORM_RANGE[1]:
+                if norm == 0.0 and not any(column):
+                    continue  # exactly zero: skipped on both paths
+                return None
+            rest = column
+            for _ in range(2):
+                for q in basis:
+                    dot = sum([a * b for a, b in zip(q, rest, strict=True)])
+                    rest = [r - dot * a for r, a in zip(rest, q, strict=True)]
+            rest_norm = math.sqrt(sum([r * r for r in rest]))
+            ratio = rest_norm / norm
+            if abs(ratio - tolerance) <= _DECISION_BAND:
+                return None
+            if ratio > tolerance:
+                basis.append([r / rest_norm for r in rest])
+                keep.append(j)
+        return keep
 
     def update(self, x: np.ndarray, image: np.ndarray) -> np.ndarray:
         residual = image - x

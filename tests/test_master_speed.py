@@ -231,3 +231,26 @@ def test_cached_output_times_equal_the_formula():
         assert master.at_output_time() == ((time - start) % interval == 0 or
                                            time == master.stop_time)
     assert hits > 10  # output times were hit
+
+
+def test_quick_filter_keeps_the_columns_numpy_keeps():
+    """IQN-ILS's filter decisions in Python floats equal numpy's or defer to them (None)."""
+    accelerator = acceleration.IQNILS()
+    rng = np.random.default_rng(11)
+    deferred = 0
+    for trial in range(400):
+        m, n = int(rng.integers(1, 9)), int(rng.integers(1, 9))
+        v = rng.normal(size=(m, n)) * 10.0 ** rng.integers(-8, 8)
+        if n > 1 and trial % 2:  # a column dependent on the others up to a relative 1e-8
+            ratio = 1e-8 * (1.0 + rng.choice([0.0, 1e-12, 1e-3, -1e-3, 1.0, -0.5]))
+            mix = v[:, :-1] @ rng.normal(size=n - 1)
+            noise = rng.normal(size=m)
+            v[:, -1] = mix + ratio * np.linalg.norm(mix) * noise / np.linalg.norm(noise)
+        if trial % 13 == 0:
+            v[:, 0] = 0.0
+        quick = accelerator._kept_quickly(v)
+        deferred += quick is None
+        assert quick is None or quick == accelerator._kept(v), trial
+    assert 0 < deferred < 100  # the ratios within the band deferred to numpy
+    assert accelerator._kept_quickly(np.array([[np.nan, 1.0]])) is None
+    assert accelerator._kept_quickly(np.array([[1e-200, 1.0]])) is None
