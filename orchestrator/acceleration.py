@@ -24,9 +24,57 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Sequence
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
+
+_GUFUNCS: Any = None  # the gufuncs behind np.linalg.lstsq / solve, called without the wrapper
+try:
+    import numpy.linalg._linalg as _numpy_linalg
+    from numpy.linalg import _umath_linalg
+
+    _LSTSQ_ERROR = _numpy_linalg._raise_linalgerror_lstsq  # type: ignore[attr-defined]
+    _SINGULAR_ERROR = _numpy_linalg._raise_linalgerror_singular  # type: ignore[attr-defined]
+    _GUFUNCS = _umath_linalg
+except (ImportError, AttributeError):  # pragma: no cover - another numpy: its wrappers then
+    pass
+_EPS = float(np.finfo(float).eps)
+_QUICK_ROWS = 8
+"""Up to this many unknowns the IQN-ILS filter's decisions are worked out in Python floats."""
+_DECISION_BAND = 1e-10
+"""|rest| / |column| this close to the filter tolerance: numpy decides (`_kept_quickly`)."""
+_NORM_RANGE = (1e-150, 1e150)
+
+
+def least_squares(v: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.linalg.lstsq(v, b, rcond=None)[0] for a real matrix v (m x n, m, n >= 1) and a
+    vector b, bit for bit: the same LAPACK routine with the same rcond (eps max(m, n)) and the
+    same floating-point error handling, without the wrapper's checks and conversions (they cost
+    about 9 of its 16 us on the master's few unknowns)."""
+    if _GUFUNCS is None or v.dtype != np.float64 or b.dtype != np.float64:
+        return np.linalg.lstsq(v, b, rcond=None)[0]
+    m, n = v.shape
+    with np.errstate(call=_LSTSQ_ERROR, invalid="call", over="ignore",
+                     divide="ignore", under="ignore"):
+        x = _GUFUNCS.lstsq(v, b[:, np.newaxis], _EPS * max(n, m),
+                                signature="ddd->ddid")[0]
+    return x[:, 0]
+
+
+def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """np.linalg.solve(a, b) for a real square matrix a and a vector b, bit for bit (the same
+    LAPACK gesv and error handling: a singular a is a LinAlgError), without the wrapper."""
+    if _GUFUNCS is None or a.dtype != np.float64 or b.dtype != np.float64 or \
+            a.ndim != 2 or b.ndim != 1 or a.shape[0] != a.shape[1]:
+        return np.linalg.solve(a, b)
+    with np.errstate(call=_SINGULAR_ERROR, invalid="call", over="ignore",
+                     divide="ignore", under="ignore"):
+        return _GUFUNCS.solve1(a, b, signature="dd->d")
+
+
+def _norm(vector: np.ndarray) -> float:
+    """np.linalg.norm of a real vector, bit for bit (sqrt of its dot product)."""
+    return math.sqrt(vector.dot(vector))
 
 
 class ConstantRelaxation:
@@ -141,15 +189,28 @@ class IQNILS:
     def _filter(self, v: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Keep the newest columns that are numerically independent (Gram-Schmidt filter).
 
+        The columns kept are all the filter decides: for a few unknowns they are found with
+        Python floats (`_kept_quickly`, several times faster than numpy on 4-element
+        columns), with numpy as before whenever a decision could differ."""
+        keep = self._kept_quickly(v) if v.shape[0] <= _QUICK_ROWS else None
+        if keep is None:
+            keep = self._kept(v)
+        return v[:, keep], w[:, keep]
+
+    def _kept(self, v: np.ndarray) -> list[int]:
+        """The filter's columns by numpy (modified Gram-Schmidt, twice).
+
         Norms as sqrt(c . c): what np.linalg.norm computes for a real vector, bit for bit,
         without its dispatch (a few microseconds per call on these 4-element columns)."""
         basis: list[np.ndarray] = []
         keep: list[int] = []
         for j in range(v.shape[1]):
+            if len(basis) >= v.shape[0]:
+                break  # a full basis: no later column is independent
             column = v[:, j]
             flat = column.ravel(order="K")  # as np.linalg.norm: the same dot product
             norm = math.sqrt(flat.dot(flat))
-            if norm == 0.0 or len(basis) >= v.shape[0]:
+            if norm == 0.0:
                 continue
             rest = column.copy()
             for _ in range(2):  # twice is enough for orthogonality in floating point
@@ -159,7 +220,40 @@ class IQNILS:
             if rest_norm > self.filter_tolerance * norm:
                 basis.append(rest / rest_norm)
                 keep.append(j)
-        return v[:, keep], w[:, keep]
+        return keep
+
+    def _kept_quickly(self, v: np.ndarray) -> list[int] | None:
+        """`_kept`'s columns by the same algorithm in Python floats, or None where a decision
+        could differ from numpy's: a column whose independence ratio |rest| / |column| lies
+        within _DECISION_BAND of the tolerance (the two roundings differ by about 1e-15 in
+        that ratio: a few eps for vectors of this length), a norm outside [1e-150, 1e150]
+        (underflow, overflow) or a value that is not finite. The decisions are then
+        numpy's, so the columns kept, hence the update, are the same bit for bit."""
+        tolerance = self.filter_tolerance
+        rows = v.shape[0]
+        basis: list[list[float]] = []
+        keep: list[int] = []
+        for j, column in enumerate(v.T.tolist()):
+            if len(basis) >= rows:
+                break  # every later column is skipped on both paths
+            norm = math.sqrt(sum([c * c for c in column]))
+            if not _NORM_RANGE[0] < norm < _NORM_RANGE[1]:
+                if norm == 0.0 and not any(column):
+                    continue  # exactly zero: skipped on both paths
+                return None
+            rest = column
+            for _ in range(2):
+                for q in basis:
+                    dot = sum([a * b for a, b in zip(q, rest, strict=True)])
+                    rest = [r - dot * a for r, a in zip(rest, q, strict=True)]
+            rest_norm = math.sqrt(sum([r * r for r in rest]))
+            ratio = rest_norm / norm
+            if abs(ratio - tolerance) <= _DECISION_BAND:
+                return None
+            if ratio > tolerance:
+                basis.append([r / rest_norm for r in rest])
+                keep.append(j)
+        return keep
 
     def update(self, x: np.ndarray, image: np.ndarray) -> np.ndarray:
         residual = image - x
@@ -169,7 +263,7 @@ class IQNILS:
         if columns is not None:
             v, w = self._filter(*columns)
             if v.shape[1] > 0:
-                coefficients = np.linalg.lstsq(v, -residual, rcond=None)[0]
+                coefficients = least_squares(v, -residual)
                 return image + w @ coefficients
         return x + self.initial_relaxation * residual
 
@@ -250,7 +344,7 @@ class JacobianIQN(IQNILS):
 
     def update(self, x: np.ndarray, image: np.ndarray) -> np.ndarray:
         residual = image - x
-        norm = float(np.linalg.norm(residual))
+        norm = _norm(residual)
         if self._prior is not None and self._used_prior and norm >= self._previous_norm:
             self._drop_prior()  # the last update with the prior made things worse
         self._previous_norm = norm
@@ -265,11 +359,11 @@ class JacobianIQN(IQNILS):
         if columns is not None:
             v, w = self._filter(*columns)
             if v.shape[1] > 0:
-                coefficients = np.linalg.lstsq(v, -residual, rcond=None)[0]
+                coefficients = least_squares(v, -residual)
                 rest = -residual - v @ coefficients
                 step = (w - v) @ coefficients
         try:
-            step = step + np.linalg.solve(self._prior, rest)
+            step = step + solve(self._prior, rest)
         except np.linalg.LinAlgError:
             self._drop_prior()
             self._residuals.pop()
@@ -304,11 +398,14 @@ def extrapolate(times: Sequence[float], values: Sequence[np.ndarray], time: floa
     used = min(order, len(times) - 1) + 1
     ts = list(times)[-used:]
     ys = list(values)[-used:]
-    result = np.zeros_like(ys[-1], dtype=float)
+    result: np.ndarray | None = None
     for i, (ti, yi) in enumerate(zip(ts, ys, strict=True)):
         weight = 1.0
         for j, tj in enumerate(ts):
             if j != i:
                 weight *= (time - tj) / (ti - tj)
-        result = result + weight * yi
+        term = weight * np.asarray(yi, dtype=float)
+        # 0.0 + the first term: what adding it to zeros gives (-0.0 becomes 0.0)
+        result = 0.0 + term if result is None else result + term
+    assert result is not None  # at least one point
     return result

@@ -112,6 +112,8 @@ class _Attempt:
     reason: str = ""
     discarded: bool = False
     values: np.ndarray | None = None
+    end: float = math.nan
+    """float(t + h) of the attempt (computed once: Fraction sums cost microseconds)."""
 
 
 @dataclass
@@ -208,6 +210,8 @@ class Master:
         self.start_time = exact(start_time)
         self.stop_time = exact(stop_time)
         self.output_interval = exact(output_interval) if output_interval else None
+        # (t, the first output time after t): valid for every time in [t, that output time)
+        self._output_cache: tuple[Fraction, Fraction] | None = None
         self._max_step = exact(step_control.max_step)
         self._min_step = exact(step_control.smallest_step)
         self._shrink = exact(step_control.shrink_factor)
@@ -217,9 +221,12 @@ class Master:
         self._jacobian = InterfaceJacobian.build(
             self.slaves, self._input_names, [(idx, guess) for _, idx, guess in self._inputs],
             self._sources, [ks for _, ks in self._outputs], self._tear, self._modes)
+        self._jacobian_available = self._jacobian.available
+        # per slave, what one pass does with it (`_evaluate`), worked out once
+        self._passes = [self._pass_plan(j) for j in range(len(self.slaves))]
         acceleration = self.settings.acceleration
         if acceleration == "auto":
-            acceleration = "newton" if self._jacobian.available else "iqn-ils"
+            acceleration = "newton" if self._jacobian_available else "iqn-ils"
         self.acceleration = acceleration
         """The accelerator in use ('auto' resolved)."""
         # newton: the last assembled interface Jacobian (unscaled), whether it is complete,
@@ -301,6 +308,15 @@ class Master:
         self._records: list[tuple[Slave, list[int]]] = [
             (self._slave_by_name[s], [vr for _, vr in items]) for s, items in grouped.items()]
         self._record_names = [f"{s}.{v}" for s, items in grouped.items() for v, _ in items]
+
+    def _pass_plan(self, j: int) -> tuple:
+        """(slave, input vrs, their source indices, which read the iterate, 'guess' / 'fresh' /
+        'mixed', input mode, output vrs, their source indices, step-Jacobian vrs) of slave j."""
+        vrs, idx, reads_guess = self._inputs[j]
+        source = "guess" if reads_guess.all() else "fresh" if not reads_guess.any() else "mixed"
+        out_vrs, ks = self._outputs[j]
+        return (self.slaves[j], vrs, idx, reads_guess, source, self._modes[j], out_vrs, ks,
+                self._jacobian.value_refs(j))
 
     @property
     def interface_names(self) -> list[str]:
@@ -390,11 +406,16 @@ class Master:
         appended to it (None for a slave that declares none).
         """
         fresh = guess.copy()
-        for j, slave in enumerate(self.slaves):
-            vrs, idx, reads_guess = self._inputs[j]
-            mode = self._modes[j]
+        for slave, vrs, idx, reads_guess, source, mode, out_vrs, ks, jac_vrs in self._passes:
             if vrs:
-                values = np.where(reads_guess, guess[idx], fresh[idx])
+                # np.where(reads_guess, guess[idx], fresh[idx]), without the where when every
+                # input reads the same array (the same values)
+                if source == "guess":
+                    values = guess[idx]
+                elif source == "fresh":
+                    values = fresh[idx]
+                else:
+                    values = np.where(reads_guess, guess[idx], fresh[idx])
                 if mode == "end-of-step":
                     slave.set_real(vrs, values.tolist())
                 elif mode == "step-mean":
@@ -410,11 +431,9 @@ class Master:
                 return None, slave.name
             if vrs and mode == "step-mean":
                 slave.set_real(vrs, values.tolist())  # outputs at t + h see the inputs there
-            out_vrs, ks = self._outputs[j]
             if out_vrs:
                 fresh[ks] = slave.get_real(out_vrs)
             if jacobian is not None:
-                jac_vrs = self._jacobian.value_refs(j)
                 jacobian.append(slave.get_real(jac_vrs) if jac_vrs else None)
         return fresh, ""
 
@@ -436,8 +455,8 @@ class Master:
 
     def _iterate(self, t: Fraction, h: Fraction, states: Sequence[Any],
                  at_start: bool) -> _Attempt:
-        tf, hf = float(t), float(h)
-        guess = self._predict(float(t + h))
+        tf, hf, end = float(t), float(h), float(t + h)
+        guess = self._predict(end)
         tear = self._tear
         x = guess[tear]
         start = np.abs(self.values[tear])
@@ -448,7 +467,7 @@ class Master:
         residual = math.inf
         # the FMUs' step Jacobians are read in the first pass of an attempt (newton), every
         # jacobian_interval steps of the same size
-        wants_jacobian = hasattr(acc, "set_jacobian") and self._jacobian.available
+        wants_jacobian = hasattr(acc, "set_jacobian") and self._jacobian_available
         memo = self._jacobian_memo
         if wants_jacobian and memo is not None and memo[2] == hf and (
                 self._jacobian_age < self.settings.jacobian_interval):
@@ -468,14 +487,14 @@ class Master:
                 return _Attempt(False, iteration, residual,
                                 f"FMU '{discarded_by}' returned fmi2Discard", discarded=True)
             image = fresh[tear]
-            if not np.all(np.isfinite(fresh)):
+            if not np.isfinite(fresh).all():
                 return _Attempt(False, iteration, residual, "non-finite interface values")
             # convergence test: |G(x) - x| <= atol + rtol * max(|x(t)|, |x|, |G(x)|)
             tolerance = self._atol + self._rtol * np.maximum(start, np.maximum(np.abs(x),
                                                                                np.abs(image)))
-            residual = float(np.max(np.abs(image - x) / tolerance)) if len(tear) else 0.0
+            residual = float((np.abs(image - x) / tolerance).max()) if len(tear) else 0.0
             if residual <= 1.0:
-                return _Attempt(True, iteration, residual, values=fresh)
+                return _Attempt(True, iteration, residual, values=fresh, end=end)
             if weights is None:
                 # scaling of the accelerator's variables, fixed over the step so that the
                 # secant information stays consistent: the tolerance at the largest magnitude
@@ -500,9 +519,22 @@ class Master:
     def _next_stop(self, until: Fraction) -> Fraction:
         stop = until
         if self.output_interval is not None:
-            k = (self.time - self.start_time) // self.output_interval + 1
-            stop = min(stop, self.start_time + k * self.output_interval)
+            stop = min(stop, self._next_output())
         return stop
+
+    def _next_output(self) -> Fraction:
+        """The first output time after the current time (start + k output_interval).
+
+        Worked out again only when the time has left the interval it was worked out for (no
+        output time lies in between): Fraction division costs microseconds per step."""
+        assert self.output_interval is not None
+        cached = self._output_cache
+        if cached is not None and cached[0] <= self.time < cached[1]:
+            return cached[1]
+        k = (self.time - self.start_time) // self.output_interval + 1
+        following = self.start_time + k * self.output_interval
+        self._output_cache = (self.time, following)
+        return following
 
     def _align(self, h: Fraction) -> Fraction:
         """h, shortened so that the step ends on the grid of multiples of the current step
@@ -558,7 +590,7 @@ class Master:
                 total += attempt.iterations
                 if attempt.converged:
                     assert attempt.values is not None  # a converged attempt has its values
-                    estimate, variable = self._estimate(float(t + h), attempt.values)
+                    estimate, variable = self._estimate(attempt.end, attempt.values)
                     if not (controlled and estimate > 1.0):
                         break
                     # converged, but the interface is not resolved by this step
@@ -701,6 +733,10 @@ class Master:
         """True if the current time is a reporting time (every step without an interval)."""
         if self.output_interval is None:
             return True
+        cached = self._output_cache
+        if cached is not None and cached[0] < self.time <= cached[1]:
+            # no output time lies between cached[0] and cached[1]
+            return self.time == cached[1] or self.time == self.stop_time
         return (self.time - self.start_time) % self.output_interval == 0 or (
             self.time == self.stop_time)
 
