@@ -25,38 +25,39 @@ under a wheel depends on its position only. Pure numpy; no FMI.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from .dynamics import MovingLoadTrack
-from .modal import exponential_step_coefficients, quadratic_step_coefficient
+from .kernels import modal_jacobian_numpy
 
-__all__ = ["StepCompliance"]
+if TYPE_CHECKING:  # dynamics.py imports this module
+    from .dynamics import MovingLoadTrack
+
+__all__ = ["StepCompliance", "assemble_compliance"]
+
+
+def assemble_compliance(modal: tuple[np.ndarray, np.ndarray, np.ndarray], flex: np.ndarray,
+                        flex_da: np.ndarray, flex_db: np.ndarray, speed: np.ndarray, h: float,
+                        hp: float) -> tuple[np.ndarray, np.ndarray]:
+    """(d rail_z / d F, d rail_vz / d F) from the modal parts ``modal`` =
+    (Re(rows w k rows^T), Re(rows w (lambda k + 1) rows^T), Re(rows' w k rows^T))
+    (:func:`.kernels.modal_jacobian_numpy`), the residual flexibility G between the contacts
+    and its x-derivatives dG/dx_i, dG/dx_j, the contact speeds (m/s) and the step sizes (s)."""
+    d_zm, d_vzm, d_dzm = modal
+    flex_rate = speed[:, None] * flex_da + flex_db * speed[None, :]
+    force_rate_gain = 1.0 / h + (1.0 / (h + hp) if hp > 0 else 0.0)
+    d_z = d_zm + flex
+    d_vz = d_vzm + flex * force_rate_gain + flex_rate + speed[:, None] * d_dzm
+    return d_z, d_vz
 
 
 class StepCompliance:
-    """The step compliance of a ``MovingLoadTrack`` (constant data only; cached per step
-    size pair)."""
+    """The step compliance of a ``MovingLoadTrack`` (constant data only; the modal gains are
+    the track's, cached per step size pair)."""
 
     def __init__(self, track: MovingLoadTrack) -> None:
         self.track = track
-        self._gains: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
-
-    def _modal_gains(self, h: float, hp: float) -> tuple[np.ndarray, np.ndarray]:
-        """(w k, w (lambda k + 1)) per mode for a step h after a step hp."""
-        key = (h, hp)
-        gains = self._gains.get(key)
-        if gains is None:
-            if len(self._gains) > 16:
-                self._gains.clear()
-            lam = self.track.model.eigenvalues
-            _, _, c1 = exponential_step_coefficients(lam, h)
-            k = np.array(c1, dtype=complex)
-            if hp > 0:
-                k = k + quadratic_step_coefficient(lam, h) / (h * (h + hp))
-            w = self.track.rail.weight
-            gains = (w * k, w * (lam * k + 1.0))
-            self._gains[key] = gains
-        return gains
 
     def matrices(self, x: np.ndarray, speed: np.ndarray, h: float, hp: float
                  ) -> tuple[np.ndarray, np.ndarray]:
@@ -64,17 +65,8 @@ class StepCompliance:
         (m/N, m/(s N)), for the step of length h (after one of length hp; 0 after statics)
         that ended with the contacts at ``x`` (m), moving at ``speed`` over it (m/s) (a
         ``TrackState``'s x and speed)."""
-        rail = self.track.rail
-        loc = self.track.locate(x)
-        rows = rail.rows(loc)
-        rows_dx = rail.rows(loc, 1)
-        wk, wk_rate = self._modal_gains(float(h), float(hp))
-        flex = rail.residual(loc, loc)
-        speed = np.asarray(speed, dtype=float)
-        flex_rate = (speed[:, None] * rail.residual(loc, loc, 1, 0)
-                     + rail.residual(loc, loc, 0, 1) * speed[None, :])
-        force_rate_gain = 1.0 / h + (1.0 / (h + hp) if hp > 0 else 0.0)
-        d_z = ((rows * wk) @ rows.T).real + flex
-        d_vz = (((rows * wk_rate) @ rows.T).real + flex * force_rate_gain + flex_rate
-                + speed[:, None] * ((rows_dx * wk) @ rows.T).real)
-        return d_z, d_vz
+        geo = self.track.geometry(np.asarray(x, dtype=float))
+        wk, wk_rate = self.track.gains(float(h), float(hp))
+        modal = modal_jacobian_numpy(geo.rows, geo.rows_dx, wk, wk_rate)
+        return assemble_compliance(modal, geo.flex, geo.flex_da, geo.flex_db,
+                                   np.asarray(speed, dtype=float), float(h), float(hp))

@@ -51,7 +51,14 @@ from typing import TypeVar
 
 import numpy as np
 
-from .kernels import compiled_modal_step, modal_step_numpy
+from .compliance import assemble_compliance
+from .kernels import (
+    compiled_contact_geometry,
+    compiled_modal_step,
+    compiled_modal_step_jacobian,
+    modal_jacobian_numpy,
+    modal_step_numpy,
+)
 from .modal import ModalModel, exponential_step_coefficients, quadratic_step_coefficient
 from .rail import ModalRail, RailLocation
 
@@ -60,6 +67,22 @@ __all__ = ["ArrayState", "TrackState", "TrackOutputs", "ContactGeometry", "Movin
 
 _GEOMETRY_CACHE_SIZE = 8
 """Position sets whose geometry is kept (a step needs one; a few more cover rollbacks)."""
+
+_ULP = float(np.finfo(float).eps)
+_EMPTY = np.zeros(0)
+_EMPTY.flags.writeable = False
+
+_PLAN_CACHE_SIZE = 4
+"""Steps (start state, end positions, h) whose affine form is kept for repeated passes."""
+
+_FUSED_JACOBIAN_CONTACTS = 4
+"""Up to this many contacts the compiled first pass computes the step's Jacobian in the same
+loop (it adds less than a third); with more, the Jacobian (P^2 sums over the modes) is made
+when first needed, by BLAS."""
+
+SAME_POSITION_ULPS = 4
+"""With ``affine``: end positions within this many units in the last place (of max(|x|, 1 m))
+of a kept step's are that step's positions (see :class:`MovingLoadTrack`)."""
 
 
 def reuse_default() -> bool:
@@ -157,11 +180,16 @@ class TrackOutputs:
     """
 
     def __init__(self, rail_z: np.ndarray, rail_vz: np.ndarray, probes: dict | None = None,
-                 probe_source: Callable[[], dict] | None = None) -> None:
+                 probe_source: Callable[[], dict] | None = None,
+                 jacobian: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
         self.rail_z = rail_z
         self.rail_vz = rail_vz
         self._probes = probes if probes is not None or probe_source is not None else {}
         self._probe_source = probe_source
+        self.jacobian = jacobian
+        """None, or a function giving the step's (d rail_z / d F, d rail_vz / d F) (the
+        stepper's affine form of the step, ``MovingLoadTrack(affine=True)``; the same matrices
+        as :class:`.compliance.StepCompliance` to round-off)."""
 
     @property
     def probes(self) -> dict:
@@ -175,6 +203,78 @@ class TrackOutputs:
     def probes_computed(self) -> bool:
         """Whether the probe outputs have been computed (read, or made eagerly)."""
         return self._probes is not None
+
+
+class _PendingTrackState(TrackState):
+    """A ``TrackState`` whose modal arrays (q, modal_load, modal_load_rate) are computed when
+    first read, by ``compute() -> (q, g, dg/dt, dq/dt)``: a master's pass that is iterated
+    again never pays for them (the next step, the probes or a copy read them). The other
+    fields are set at once; all arrays are read-only, as for a frozen state."""
+
+    def __init__(self, compute: Callable[[], tuple[np.ndarray, ...]], **known: object) -> None:
+        self.__dict__.update(known)
+        self._compute: Callable[[], tuple[np.ndarray, ...]] | None = compute
+        self._modal: tuple[np.ndarray, ...] | None = None
+
+    def modal(self) -> tuple[np.ndarray, ...]:
+        """(q, g, dg/dt, dq/dt), computed on the first call."""
+        if self._modal is None:
+            assert self._compute is not None
+            modal = self._compute()
+            for array in modal:
+                array.flags.writeable = False
+            self._modal, self._compute = modal, None
+        return self._modal
+
+    @property
+    def q(self) -> np.ndarray:  # type: ignore[override]
+        return self.modal()[0]
+
+    @property
+    def modal_load(self) -> np.ndarray:  # type: ignore[override]
+        return self.modal()[1]
+
+    @property
+    def modal_load_rate(self) -> np.ndarray:  # type: ignore[override]
+        return self.modal()[2]
+
+    def copy(self) -> TrackState:  # type: ignore[override]
+        """A deep copy as a plain ``TrackState`` (new, writeable arrays)."""
+        arrays = {f.name: np.array(getattr(self, f.name), copy=True)
+                  for f in fields(self) if f.name != "previous_step"}
+        return TrackState(**arrays, previous_step=float(self.previous_step))
+
+
+class _StepPlan:
+    """One step of the track (start state, end positions, h) in affine form: the outputs of
+    the first pass (forces ``force``) and the step's Jacobian; the outputs for other end forces
+    F are rail_z + d_z (F - force), rail_vz + d_vz (F - force), exact to round-off."""
+
+    __slots__ = ("state", "geo", "h", "hp", "speed", "x", "force", "rail_z", "rail_vz",
+                 "_jacobian", "_make_jacobian")
+
+    def __init__(self, state: TrackState, geo: ContactGeometry, h: float, hp: float,
+                 speed: np.ndarray, force: np.ndarray, rail_z: np.ndarray,
+                 rail_vz: np.ndarray,
+                 jacobian: tuple[np.ndarray, np.ndarray] | None,
+                 make_jacobian: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:
+        self.state = state
+        self.geo = geo
+        self.h = h
+        self.hp = hp
+        self.speed = speed
+        self.x = geo.x.tolist()
+        self.force = force
+        self.rail_z = rail_z
+        self.rail_vz = rail_vz
+        self._jacobian = jacobian
+        self._make_jacobian = make_jacobian
+
+    def jacobian(self) -> tuple[np.ndarray, np.ndarray]:
+        """(d rail_z / d F, d rail_vz / d F), read-only, made on first use if not yet."""
+        if self._jacobian is None:
+            self._jacobian = self._make_jacobian()
+        return self._jacobian
 
 
 @dataclass(frozen=True)
@@ -215,20 +315,38 @@ class MovingLoadTrack:
         compiled: use the numba kernel of the per-mode arithmetic (default: if numba is
             installed and RAILCOSIM_NUMBA is not 0); it agrees with the numpy path to
             round-off (:mod:`railcosim_fmus.track_ground.kernels`).
+        affine: use that a step is affine in its end forces (needs ``reuse``; default
+            False, the track FMU turns it on). The first call for a start state, end
+            positions and h computes the step as without it (the same numbers) and keeps
+            its outputs and Jacobian; a further call with other end forces (a master's next
+            pass) gives outputs + Jacobian (F - F_first), exact to round-off, and a state
+            whose modal arrays are computed only when read (the same numbers as without).
+            End positions within :data:`SAME_POSITION_ULPS` ulps of the kept step's count as
+            equal (a master's predictor sends them a rounding off the exact ones): the step
+            is then that of the kept positions, whose state and Jacobian it gives.
     """
 
     def __init__(self, model: ModalModel, probes: dict[str, np.ndarray] | None = None,
-                 reuse: bool | None = None, compiled: bool | None = None) -> None:
+                 reuse: bool | None = None, compiled: bool | None = None,
+                 affine: bool = False) -> None:
         self.model = model
         self.rail = ModalRail(model)
         self.reuse = reuse_default() if reuse is None else bool(reuse)
+        self.affine = bool(affine)
+        """Affine repeated passes (see the class docstring; only with ``reuse``)."""
         kernel = compiled_modal_step() if compiled is None or compiled else None
         if compiled and kernel is None:
             raise ValueError("compiled = True: numba is not available (or RAILCOSIM_NUMBA=0)")
         self._modal_step = kernel or modal_step_numpy
+        self._modal_step_jacobian = compiled_modal_step_jacobian() if kernel else None
+        self._contact_geometry = compiled_contact_geometry() if kernel else None
         self.compiled = kernel is not None
         """Whether the numba kernel does the per-mode arithmetic of a step."""
         self._step_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._gain_cache: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+        self._plans: list[_StepPlan] = []
+        self.plan_hits = 0
+        """Steps served from a kept affine form (statistics for tests and benchmarks)."""
         self._geometry_cache: dict[bytes, ContactGeometry] = {}
         self.geometry_hits = 0
         """Calls served from the geometry cache (statistics for tests and benchmarks)."""
@@ -272,6 +390,10 @@ class MovingLoadTrack:
             r = _frozen(np.zeros((1, m), dtype=complex))
             self._modal_step(z, z, z, z, z, z, z, r, r, self.rail.weight,
                              self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4)
+            assert self._modal_step_jacobian is not None
+            self._modal_step_jacobian(z, z, z, z, z, z, z, r, r, self.rail.weight,
+                                      self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4, z, z)
+            self._compiled_geometry(model.rail_x[:1].copy())
 
     # --- modal load and observation -------------------------------------------------------
     def locate(self, x: np.ndarray) -> RailLocation:
@@ -309,6 +431,8 @@ class MovingLoadTrack:
         return found
 
     def _geometry(self, x: np.ndarray) -> ContactGeometry:
+        if self._contact_geometry is not None:
+            return self._compiled_geometry(x)
         loc = self.locate(x)
         rail = self.rail
         block = self._probe_residual[:, loc.dofs]  # (k, contacts, 4)
@@ -317,6 +441,24 @@ class MovingLoadTrack:
         for array in (*arrays, loc.element, loc.dofs, loc.n, loc.dn, loc.d2n):
             array.flags.writeable = False
         return ContactGeometry(_frozen(np.array(x, copy=True)), loc, *arrays)
+
+    def _compiled_geometry(self, x: np.ndarray) -> ContactGeometry:
+        """``_geometry`` by the numba kernel (the same quantities to round-off)."""
+        x = np.array(x, dtype=float).ravel()
+        model = self.model
+        first, last = float(model.rail_x[0]), float(model.rail_x[-1])
+        if not all(first <= xe <= last for xe in x.tolist()):  # NaN fails too
+            self.locate(x)  # raises, naming the contact
+        assert self._contact_geometry is not None
+        element, n, dn, rows, rows_dx, *arrays = self._contact_geometry(
+            model.rail_x, model.rail_phi, self.rail._shapes_real, model.rail_residual,
+            self._probe_residual, x)
+        dofs = 2 * element[:, None] + np.arange(4)[None, :]
+        loc = RailLocation(element, dofs, n, dn, np.zeros_like(n))
+        rows, rows_dx = rows.view(complex), rows_dx.view(complex)
+        for array in (*arrays, rows, rows_dx, element, dofs, n, dn, loc.d2n):
+            array.flags.writeable = False
+        return ContactGeometry(_frozen(x), loc, rows, rows_dx, *arrays)
 
     def modal_load(self, loc: RailLocation, force: np.ndarray,
                    rows: np.ndarray | None = None) -> np.ndarray:
@@ -353,9 +495,21 @@ class MovingLoadTrack:
         if not self._probe_slices:
             return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz)
         qdot.flags.writeable = False
+        probes = self._probe_source(state, geo, lambda: qdot)
+        if self.reuse:
+            return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_source=probes)
+        return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probes=probes())
+
+    def _probe_source(self, state: TrackState, geo: ContactGeometry,
+                      modal_rate: Callable[[], np.ndarray]
+                      ) -> Callable[[], dict[str, dict[str, np.ndarray]]]:
+        """The function computing the probe outputs of ``state`` at contacts ``geo``;
+        ``modal_rate()`` gives dq/dt."""
+        lam = self.model.eigenvalues
 
         def probes() -> dict[str, dict[str, np.ndarray]]:
             # residual part of a probe velocity: G dF/dt + (dG/dt following the contacts) F
+            qdot = modal_rate()
             qddot = lam * qdot + state.modal_load_rate
             prows = self._probe_rows
             z = (prows @ state.q).real + geo.probe_resid @ state.force
@@ -365,9 +519,7 @@ class MovingLoadTrack:
             return {name: {"z": z[cut], "v": v[cut], "a": a[cut]}
                     for name, cut in self._probe_slices.items()}
 
-        if self.reuse:
-            return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_source=probes)
-        return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probes=probes())
+        return probes
 
     # --- state transitions ---------------------------------------------------------------
     def static_state(self, x: np.ndarray, force: np.ndarray,
@@ -399,6 +551,48 @@ class MovingLoadTrack:
             self._step_cache[h] = c
         return c
 
+    def gains(self, h: float, hp: float) -> tuple[np.ndarray, np.ndarray]:
+        """(w k, w (lambda k + 1)) per mode for a step h after a step hp (0: after statics),
+        k = d q(t + h) / d g(t + h) = c1 + c2 / (h (h + hp)) (c1 for hp = 0): the modal gains
+        of the step's Jacobian (:mod:`.compliance`); read-only, cached."""
+        key = (h, hp)
+        gains = self._gain_cache.get(key)
+        if gains is None:
+            if len(self._gain_cache) > 64:
+                self._gain_cache.clear()
+            lam = self.model.eigenvalues
+            _, _, c1, c2 = self._coefficients(h)
+            k = np.array(c1, dtype=complex)
+            if hp > 0:
+                k = k + c2 / (h * (h + hp))
+            w = self.rail.weight
+            gains = (_frozen(w * k), _frozen(w * (lam * k + 1.0)))
+            self._gain_cache[key] = gains
+        return gains
+
+    def _jacobian(self, geo: ContactGeometry, speed: np.ndarray, h: float, hp: float,
+                  modal: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """The step's (d rail_z / d F, d rail_vz / d F), read-only; ``modal``: its modal parts
+        if the step's kernel computed them (else BLAS)."""
+        if modal is None:
+            modal = modal_jacobian_numpy(geo.rows, geo.rows_dx, *self.gains(h, hp))
+        d_z, d_vz = assemble_compliance(modal, geo.flex, geo.flex_da, geo.flex_db, speed, h, hp)
+        return _frozen(d_z), _frozen(d_vz)
+
+    def _find_plan(self, state: TrackState, x_end: np.ndarray, h: float) -> _StepPlan | None:
+        """A kept step from ``state`` over h to positions equal to x_end (within
+        :data:`SAME_POSITION_ULPS` ulps), or None."""
+        if not self._plans:
+            return None
+        x = x_end.tolist()
+        for plan in reversed(self._plans):
+            if plan.state is state and plan.h == h and len(plan.x) == len(x):
+                if all(abs(a - b) <= SAME_POSITION_ULPS * _ULP * max(abs(b), 1.0)
+                       for a, b in zip(x, plan.x, strict=True)):
+                    return plan
+        return None
+
     def step(self, state: TrackState, x_end: np.ndarray, force_end: np.ndarray, h: float
              ) -> tuple[TrackState, TrackOutputs]:
         """Advance ``state`` by h with contacts moving linearly to ``x_end`` under forces
@@ -414,14 +608,30 @@ class MovingLoadTrack:
         force_end = np.asarray(force_end, dtype=float)
         if not np.all(np.isfinite(force_end)):
             raise ValueError(f"contact forces must be finite, got {force_end.tolist()}")
+        h = float(h)
+        affine = self.affine and self.reuse
+        if affine:
+            plan = self._find_plan(state, x_end, h)
+            if plan is not None:
+                self.plan_hits += 1
+                return self._repeat(plan, force_end)
         geo = self.geometry(x_end)
-        E, c0, c1, c2 = self._coefficients(float(h))
+        E, c0, c1, c2 = self._coefficients(h)
         hp = float(state.previous_step)
         # the modal load quadratic through (t0 - hp, t0, t0 + h) (linear if hp = 0) and the
         # exact update of q for it, per mode (kernels.modal_step_numpy)
-        q, g_end, load_rate, qdot, *sums = self._modal_step(
-            E, c0, c1, c2, state.q, state.modal_load, state.previous_load, geo.rows,
-            geo.rows_dx, self.rail.weight, self.rail.eigenvalues, force_end, h, hp)
+        args = (E, c0, c1, c2, state.q, state.modal_load, state.previous_load, geo.rows,
+                geo.rows_dx, self.rail.weight, self.rail.eigenvalues, force_end, h, hp)
+        fused = (affine and self._modal_step_jacobian is not None
+                 and force_end.size <= _FUSED_JACOBIAN_CONTACTS)
+        modal_jacobian = None
+        if fused:
+            assert self._modal_step_jacobian is not None
+            q, g_end, load_rate, qdot, *sums, d_zm, d_vzm, d_dzm = self._modal_step_jacobian(
+                *args, *self.gains(h, hp))
+            modal_jacobian = (d_zm, d_vzm, d_dzm)
+        else:
+            q, g_end, load_rate, qdot, *sums = self._modal_step(*args)
         force_slope = (force_end - state.force) / h
         if hp > 0:
             force_curvature = (force_slope - (state.force - state.previous_force) / hp) / (h + hp)
@@ -433,4 +643,52 @@ class MovingLoadTrack:
                          modal_load_rate=load_rate,
                          previous_load=_shared(state.modal_load),
                          previous_force=_shared(state.force), previous_step=float(h)).freeze()
-        return new, self._outputs(new, geo, (qdot, *sums))
+        out = self._outputs(new, geo, (qdot, *sums))
+        if affine:
+            speed = new.speed
+            jacobian = (None if modal_jacobian is None
+                        else self._jacobian(geo, speed, h, hp, modal_jacobian))
+            plan = _StepPlan(state, geo, h, hp, speed, new.force, _frozen(out.rail_z),
+                             _frozen(out.rail_vz), jacobian,
+                             lambda: self._jacobian(geo, speed, h, hp))
+            if len(self._plans) >= _PLAN_CACHE_SIZE:
+                del self._plans[0]
+            self._plans.append(plan)
+            out.jacobian = plan.jacobian
+        return new, out
+
+    def _repeat(self, plan: _StepPlan, force_end: np.ndarray) -> tuple[TrackState, TrackOutputs]:
+        """The step of ``plan`` with end forces ``force_end``: outputs from its affine form,
+        the state's modal arrays when read."""
+        state, geo, h, hp = plan.state, plan.geo, plan.h, plan.hp
+        d_z, d_vz = plan.jacobian()
+        change = force_end - plan.force
+        rail_z = plan.rail_z + d_z @ change
+        rail_vz = plan.rail_vz + d_vz @ change
+        force = _frozen(force_end.copy())
+        force_slope = (force - state.force) / h
+        if hp > 0:
+            force_curvature = (force_slope - (state.force - state.previous_force) / hp) / (h + hp)
+            force_rate = force_slope + force_curvature * h
+        else:
+            force_rate = force_slope + np.zeros_like(force) * h
+        E, c0, c1, c2 = self._coefficients(h)
+        step = self._modal_step
+        w, lam = self.rail.weight, self.rail.eigenvalues
+
+        def modal() -> tuple[np.ndarray, ...]:
+            q, g, rate, qdot, *_ = step(E, c0, c1, c2, state.q, state.modal_load,
+                                        state.previous_load, geo.rows, geo.rows_dx, w, lam,
+                                        force, h, hp)
+            return q, g, rate, qdot
+
+        new = _PendingTrackState(
+            modal, x=geo.x, force=force, force_rate=_frozen(force_rate), speed=plan.speed,
+            previous_load=_shared(state.modal_load), previous_force=_shared(state.force),
+            previous_step=h, support_force=_EMPTY, support_force_rate=_EMPTY,
+            previous_support_force=_EMPTY)
+        probes = (self._probe_source(new, geo, lambda: new.modal()[3])
+                  if self._probe_slices else None)
+        out = TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_source=probes,
+                           jacobian=plan.jacobian)
+        return new, out

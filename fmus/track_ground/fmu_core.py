@@ -51,7 +51,7 @@ from typing import Any
 import numpy as np
 from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
 
-from .dynamics import TrackOutputs, TrackState, reuse_default
+from .dynamics import MovingLoadTrack, TrackOutputs, TrackState, reuse_default
 from .elements import linear_interpolation
 from .fmu_parameters import (
     ALIASES,
@@ -360,6 +360,9 @@ class _Setup:
         self.prepared = prepared
         self.probes = _Probes(params, prepared.soil_surface_x, values)
         self.track = prepared.stepper(self.probes.request(), params, reuse)
+        if reuse and isinstance(self.track, MovingLoadTrack):
+            # a master's repeated passes over a step from its affine form (dynamics.py)
+            self.track.affine = True
         self.surface = _RailSurface(values, default_profile, reuse)
         self._compliance: Compliance | None = None
 
@@ -418,6 +421,8 @@ class TrackFmuCore:
         # compliance, for the step-Jacobian outputs (compliance.py)
         self._last_step: tuple[np.ndarray, np.ndarray, float, float] | None = None
         self._step_jacobian: tuple[Any, np.ndarray, np.ndarray] | None = None
+        self._last_jacobian: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
+        """The stepper's own Jacobian of the last step, if it has one (affine form)."""
 
     # ----------------------------------------------------------------- parameters and model
     @property
@@ -618,6 +623,7 @@ class TrackFmuCore:
             return f"{where}: {error}"
         self._last_step = (state.x.copy(), state.speed.copy(), float(step_size),
                            float(run.state.previous_step))
+        self._last_jacobian = out.jacobian
         run.state = state
         run.outputs = outputs
         run.time = current_time + step_size
@@ -628,7 +634,8 @@ class TrackFmuCore:
         """Independent copy of the complete mutable state (for fmi2GetFMUstate): inputs and
         parameter values copied, the read-only state and outputs shared."""
         return {"runtime": self._run.copy(self._reuse), "init_failure": self._init_failure,
-                "last_step": self._last_step}  # immutable: the step Jacobian's data
+                "last_step": self._last_step,  # immutable: the step Jacobian's data
+                "last_jacobian": self._last_jacobian}
 
     def restore(self, snapshot: dict[str, Any]) -> None:
         """Restore a snapshot, copying it again so it can be restored any number of times."""
@@ -636,6 +643,7 @@ class TrackFmuCore:
         self._init_failure = snapshot["init_failure"]
         self._init_outputs = None
         self._last_step = snapshot.get("last_step")
+        self._last_jacobian = snapshot.get("last_jacobian")
 
     # ------------------------------------------------------------------ step Jacobian
     def step_compliance(self) -> tuple[np.ndarray, np.ndarray]:
@@ -645,6 +653,8 @@ class TrackFmuCore:
         if self._last_step is None:
             zeros = np.zeros((self._n, self._n))
             return zeros, zeros
+        if self._last_jacobian is not None:
+            return self._last_jacobian()
         if self._step_jacobian is None or self._step_jacobian[0] is not self._last_step:
             # the method's own (solver.PreparedTrack.compliance); with hanging sleepers and
             # 'modal', that of the track without their unilateral supports

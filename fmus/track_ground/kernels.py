@@ -7,6 +7,11 @@ bit (the modal load's sum over the contacts is written out in einsum's order,
 mode in one loop (one pass over memory instead of about twenty array operations); its sums run
 in another order, so it agrees with numpy to round-off (tested to 1e-12 relative).
 ``RAILCOSIM_NUMBA=0`` forces numpy (:mod:`railcosim_fmus.common.jit`).
+
+:func:`modal_jacobian_numpy` gives the modal parts of the step compliance (the derivatives of
+the three contractions with respect to the end forces, :mod:`.compliance`); the compiled
+``modal_step_jacobian`` computes them in the same loop as the step (for a few contacts they
+cost less than a third of it), so a first pass at new positions also has the step's Jacobian.
 """
 
 from __future__ import annotations
@@ -18,7 +23,8 @@ import numpy as np
 
 from ..common.jit import load_kernels
 
-__all__ = ["contact_load", "modal_step_numpy", "compiled_modal_step"]
+__all__ = ["contact_load", "modal_step_numpy", "modal_jacobian_numpy", "compiled_modal_step",
+           "compiled_modal_step_jacobian", "compiled_contact_geometry"]
 
 
 def contact_load(force: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -62,6 +68,17 @@ def modal_step_numpy(E: np.ndarray, c0: np.ndarray, c1: np.ndarray, c2: np.ndarr
     return (q, g, rate, qdot, (rows @ wq).real, (rows @ wqdot).real, (rows_dx @ wq).real)
 
 
+def modal_jacobian_numpy(rows: np.ndarray, rows_dx: np.ndarray, wk: np.ndarray,
+                         wk_rate: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Derivatives of the step's three modal contractions with respect to the end forces,
+    (P, P) each with [i, j] = d / d F_j: Re(rows wk rows^T) (of Re rows @ (w q)),
+    Re(rows wk_rate rows^T) (of Re rows @ (w dq/dt)), Re(rows_dx wk rows^T) (of
+    Re rows_dx @ (w q)); wk = w k and wk_rate = w (lambda k + 1) with k = dq/dg at the end
+    (:meth:`.dynamics.MovingLoadTrack.gains`)."""
+    return (((rows * wk) @ rows.T).real, ((rows * wk_rate) @ rows.T).real,
+            ((rows_dx * wk) @ rows.T).real)
+
+
 def compiled_modal_step() -> Callable[..., tuple[np.ndarray, ...]] | None:
     """The numba kernel with the signature of :func:`modal_step_numpy`, or None."""
     module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
@@ -70,7 +87,36 @@ def compiled_modal_step() -> Callable[..., tuple[np.ndarray, ...]] | None:
     kernel = module.modal_step
 
     def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp):
+        # wk, wk_rate unused without the Jacobian: any complex arrays of the modes
         return kernel(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
-                      np.ascontiguousarray(force, dtype=float), float(h), float(hp))
+                      np.ascontiguousarray(force, dtype=float), float(h), float(hp), E, E,
+                      False)[:7]
 
     return modal_step
+
+
+def compiled_modal_step_jacobian() -> Callable[..., tuple[np.ndarray, ...]] | None:
+    """The numba kernel of :func:`modal_step_numpy` followed by :func:`modal_jacobian_numpy`
+    in one loop (arguments of the first, then wk, wk_rate; returns the seven outputs of the
+    first and the three of the second), or None."""
+    module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
+    if module is None:
+        return None
+    kernel = module.modal_step
+
+    def modal_step_jacobian(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force,
+                            h, hp, wk, wk_rate):
+        return kernel(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
+                      np.ascontiguousarray(force, dtype=float), float(h), float(hp), wk,
+                      wk_rate, True)
+
+    return modal_step_jacobian
+
+
+def compiled_contact_geometry() -> Callable[..., tuple[np.ndarray, ...]] | None:
+    """The numba kernel ``contact_geometry(rail_x, rail_phi, shapes, residual,
+    probe_residual, x)`` (``kernels_numba.py``): the contacts' element, shape functions,
+    modal rows and residual flexibilities in one call, the numbers of
+    ``MovingLoadTrack._geometry``'s numpy path to round-off; or None."""
+    module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
+    return None if module is None else module.contact_geometry

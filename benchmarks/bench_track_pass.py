@@ -1,0 +1,153 @@
+"""Per-pass cost of the modal track FMU core, a base revision against this tree, in one process.
+
+The base revision's ``fmus`` folder (``git archive``, default the commit before issue 15's
+affine passes) is imported as the package ``railcosim_fmus_base`` next to this tree's
+``railcosim_fmus``; both cores run the same protocol in alternating blocks, so both see the
+same load, and each figure is the best block of the repeats (time.perf_counter).
+
+Per step, as the project's master iterates it: snapshot; pass 1 with the positions the
+master's predictor sends (2e-15 m off the exact ones: new positions), forces, do_step, the
+rail outputs read as floats; the step Jacobian read (every ``jacobian.*`` value, as the
+Newton coupling does after the first pass); pass 2: restore, the exact positions, other
+forces; pass 3: restore, the same positions, other forces; the probes read once. Printed:
+microseconds of each (a pass = restore + inputs + do_step + rail outputs), for the numba
+kernels and the numpy fallback (``RAILCOSIM_NUMBA=0``).
+
+    OPENBLAS_NUM_THREADS=1 python benchmarks/bench_track_pass.py [--base REV] [--bays 100]
+        [--contacts 2] [--steps 100] [--repeats 5]
+
+The modal model comes from the on-disk cache (reduced first if missing: a minute for 100
+bays). ``--contacts 16``: a train's wheels 1.8 m apart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import io
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
+import time
+from pathlib import Path
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+ROOT = Path(__file__).resolve().parents[1]
+SPEED = 200.0 / 3.6
+H = 1e-4
+BASE = "3eb50f0"
+"""The tree before the affine passes, the fused Jacobian and the compiled geometry."""
+
+
+def _base_package(rev: str, folder: Path) -> str:
+    """Extract ``fmus`` of revision ``rev`` as ``folder/railcosim_fmus_base``; its name."""
+    archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev, "fmus"], check=True,
+                             capture_output=True).stdout
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(folder, filter="data")
+    (folder / "fmus").rename(folder / "railcosim_fmus_base")
+    sys.path.insert(0, str(folder))
+    return "railcosim_fmus_base"
+
+
+def _core(package: str, numba: bool, bays: int, contacts: int, x0: list[float]):
+    os.environ["RAILCOSIM_NUMBA"] = "1" if numba else "0"
+    os.environ["RAILCOSIM_REUSE"] = "1"
+    jit = importlib.import_module(f"{package}.common.jit")
+    jit._LOADED.clear()  # the kernel choice follows RAILCOSIM_NUMBA of this core
+    core_module = importlib.import_module(f"{package}.track_ground.fmu_core")
+    from railcosim.irregularity import default_profile_path
+
+    core = core_module.TrackFmuCore(contacts, default_profile=default_profile_path())
+    probe = min(30, bays)
+    for name, value in {"subsoil": "stiff", "bays": bays, "irregularity": "default",
+                        "probe_sleeper": probe, "probe_rail_x": (probe - 0.5) * 0.65 + 0.325,
+                        "probe_soil_x": (probe - 0.5) * 0.65}.items():
+        core.set_parameter(name, value)
+    for i, x in enumerate(x0):
+        core.set_input("x", i, x)
+    assert core.exit_initialisation() is None
+    assert core.setup().track.compiled == numba
+    return core
+
+
+def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
+    """Seconds per part over ``steps`` steps from step k0."""
+    import math
+
+    n = len(x0)
+    parts = dict.fromkeys(("pass 1 (new positions)", "pass 2 (exact positions)",
+                           "pass 3 (same positions)", "Jacobian read", "probes read",
+                           "snapshot"), 0.0)
+    names = list(parts)
+    t = core._run.time
+    for k in range(k0, k0 + steps):
+        started = time.perf_counter()
+        saved = core.snapshot()
+        parts["snapshot"] += time.perf_counter() - started
+        for p in range(3):
+            started = time.perf_counter()
+            if p:
+                core.restore(saved)
+            for i in range(n):
+                core.set_input("x", i, x0[i] + SPEED * H * k + (2e-15 if p == 0 else 0.0))
+                core.set_input("force", i, 89.5e3 + 2e3 * math.sin(k / 9 + i) + 10.0 * p)
+            assert core.do_step(t, H) is None
+            out = core.current_outputs()
+            [float(out.rail_z[i]) + float(out.rail_vz[i]) for i in range(n)]
+            parts[names[p]] += time.perf_counter() - started
+            if p == 0:
+                started = time.perf_counter()
+                d_z, d_vz = core.step_compliance()
+                [float(d[i, j]) for d in (d_z, d_vz) for i in range(n) for j in range(n)]
+                parts["Jacobian read"] += time.perf_counter() - started
+        started = time.perf_counter()
+        [out.probes[name] for name in out.probes]
+        parts["probes read"] += time.perf_counter() - started
+        t += H
+    return {key: value / steps for key, value in parts.items()}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--base", default=BASE, help="git revision of the old path")
+    ap.add_argument("--bays", type=int, default=100)
+    ap.add_argument("--contacts", type=int, default=2)
+    ap.add_argument("--steps", type=int, default=100, help="steps per block")
+    ap.add_argument("--repeats", type=int, default=5)
+    args = ap.parse_args()
+    x0 = [9.0023 - (2.9 if args.contacts == 2 else 1.8) * i for i in range(args.contacts)]
+    if args.contacts > 2:
+        x0 = [2.5 + 1.8 * (args.contacts - 1 - i) for i in range(args.contacts)]
+    with tempfile.TemporaryDirectory(prefix="bench_track_pass_") as work:
+        base = _base_package(args.base, Path(work))
+        variants = {(label, numba): (package, numba)
+                    for numba in (True, False)
+                    for label, package in (("base", base), ("new", "railcosim_fmus"))}
+        cores = {key: _core(package, numba, args.bays, args.contacts, x0)
+                 for key, (package, numba) in variants.items()}
+        best: dict[tuple, dict[str, float]] = {}
+        k0 = 1
+        for _ in range(args.repeats):
+            for key, core in cores.items():
+                figures = _block(core, x0, k0, args.steps)
+                kept = best.setdefault(key, figures)
+                for part, value in figures.items():
+                    kept[part] = min(kept[part], value)
+            k0 += args.steps
+    print(f"load {os.getloadavg()[0]:.2f} (1 min) on {os.cpu_count()} cores; {args.bays} "
+          f"bays, {args.contacts} contacts, base {args.base}; best of {args.repeats} blocks "
+          f"of {args.steps} steps; microseconds")
+    for numba in (True, False):
+        kind = "numba" if numba else "numpy"
+        print(f"\n| {kind} | base us | new us | base / new |\n|---|---|---|---|")
+        for part in best[("base", numba)]:
+            old, new = best[("base", numba)][part] * 1e6, best[("new", numba)][part] * 1e6
+            print(f"| {part} | {old:.1f} | {new:.1f} | {old / new:.1f} |")
+
+
+if __name__ == "__main__":
+    main()
