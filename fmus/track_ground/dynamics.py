@@ -247,11 +247,16 @@ class _PendingTrackState(TrackState):
 
 class _StepPlan:
     """One step of the track (start state, end positions, h) in affine form: the outputs of
-    the first pass (forces ``force``) and the step's Jacobian; the outputs for other end forces
-    F are rail_z + d_z (F - force), rail_vz + d_vz (F - force), exact to round-off."""
+    the first pass (end forces ``force``) and the step's Jacobian; for other end forces F the
+    outputs are (rail_z, rail_vz) + J (F - force), exact to round-off.
 
-    __slots__ = ("state", "geo", "h", "hp", "speed", "x", "force", "rail_z", "rail_vz",
-                 "_jacobian", "_make_jacobian")
+    ``response``: (2P,) rail_z and rail_vz of the first pass; ``start_force``, ``back``: the
+    start forces and the slope of the forces over the step before, (F(t) - F(t - hp)) / hp,
+    as Python floats (the end force rate of another pass from the same expressions as
+    ``MovingLoadTrack.step``'s, on floats: the same numbers)."""
+
+    __slots__ = ("state", "geo", "h", "hp", "speed", "x", "force", "response", "start_force",
+                 "back", "_jacobian", "_stacked", "_make_jacobian")
 
     def __init__(self, state: TrackState, geo: ContactGeometry, h: float, hp: float,
                  speed: np.ndarray, force: np.ndarray, rail_z: np.ndarray,
@@ -265,9 +270,11 @@ class _StepPlan:
         self.speed = speed
         self.x = geo.x.tolist()
         self.force = force
-        self.rail_z = rail_z
-        self.rail_vz = rail_vz
+        self.response = _frozen(np.concatenate((rail_z, rail_vz)))
+        self.start_force = state.force.tolist()
+        self.back = ((state.force - state.previous_force) / hp).tolist() if hp > 0 else None
         self._jacobian = jacobian
+        self._stacked: np.ndarray | None = None
         self._make_jacobian = make_jacobian
 
     def jacobian(self) -> tuple[np.ndarray, np.ndarray]:
@@ -275,6 +282,12 @@ class _StepPlan:
         if self._jacobian is None:
             self._jacobian = self._make_jacobian()
         return self._jacobian
+
+    def stacked(self) -> np.ndarray:
+        """The Jacobian as one (2P, P) matrix, d (rail_z, rail_vz) / d F."""
+        if self._stacked is None:
+            self._stacked = _frozen(np.vstack(self.jacobian()))
+        return self._stacked
 
 
 @dataclass(frozen=True)
@@ -661,17 +674,19 @@ class MovingLoadTrack:
         """The step of ``plan`` with end forces ``force_end``: outputs from its affine form,
         the state's modal arrays when read."""
         state, geo, h, hp = plan.state, plan.geo, plan.h, plan.hp
-        d_z, d_vz = plan.jacobian()
-        change = force_end - plan.force
-        rail_z = plan.rail_z + d_z @ change
-        rail_vz = plan.rail_vz + d_vz @ change
-        force = _frozen(force_end.copy())
-        force_slope = (force - state.force) / h
-        if hp > 0:
-            force_curvature = (force_slope - (state.force - state.previous_force) / hp) / (h + hp)
-            force_rate = force_slope + force_curvature * h
+        response = plan.response + plan.stacked() @ (force_end - plan.force)
+        p = force_end.size
+        rail_z, rail_vz = response[:p], response[p:]
+        forces = force_end.tolist()
+        # the end force rate as in step(): slope + curvature h, on floats
+        if plan.back is not None:
+            hh = h + hp
+            slopes = [(f - f0) / h for f, f0 in zip(forces, plan.start_force, strict=True)]
+            rates = [s + (s - b) / hh * h for s, b in zip(slopes, plan.back, strict=True)]
         else:
-            force_rate = force_slope + np.zeros_like(force) * h
+            rates = [(f - f0) / h + 0.0 for f, f0 in zip(forces, plan.start_force, strict=True)]
+        force = _frozen(np.array(forces))
+        force_rate = _frozen(np.array(rates))
         E, c0, c1, c2 = self._coefficients(h)
         step = self._modal_step
         w, lam = self.rail.weight, self.rail.eigenvalues
@@ -683,7 +698,7 @@ class MovingLoadTrack:
             return q, g, rate, qdot
 
         new = _PendingTrackState(
-            modal, x=geo.x, force=force, force_rate=_frozen(force_rate), speed=plan.speed,
+            modal, x=geo.x, force=force, force_rate=force_rate, speed=plan.speed,
             previous_load=_shared(state.modal_load), previous_force=_shared(state.force),
             previous_step=h, support_force=_EMPTY, support_force_rate=_EMPTY,
             previous_support_force=_EMPTY)

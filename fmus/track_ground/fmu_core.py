@@ -43,6 +43,7 @@ into them raises), so one saved state can be restored any number of times.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -50,6 +51,7 @@ from typing import Any
 
 import numpy as np
 from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
+from scipy import interpolate
 
 from .dynamics import MovingLoadTrack, TrackOutputs, TrackState, reuse_default
 from .elements import linear_interpolation
@@ -315,8 +317,11 @@ class _RailSurface:
             # coordinates, with the irregularity's offset and scale inside it
             self.profile = DefectedProfile(self.profile, self.offset, self.scale, defects)
             self.offset, self.scale = 0.0, 1.0
+        self._pieces: _SplinePieces | None = None
+        if type(self.profile) is SmoothProfile:
+            self._pieces = _SplinePieces(self.profile)
 
-    def check(self, x: np.ndarray) -> str | None:
+    def check(self, x: np.ndarray | list[float]) -> str | None:
         """None, or why a contact position lies outside the profile."""
         if self.profile is None:
             return None
@@ -338,8 +343,15 @@ class _RailSurface:
         key = x.tobytes()
         found = self._values.get(key) if self.reuse else None
         if found is None:
-            d = x + self.offset
-            found = (self.scale * self.profile.irregularity(d), self.scale * self.profile.slope(d))
+            if self._pieces is not None and self.reuse and x.size <= _FEW_POINTS:
+                # the profile's value and slope on floats (the positions were checked)
+                values, slopes = self._pieces.evaluate([xi + self.offset for xi in x.tolist()])
+                found = (np.array([self.scale * z for z in values]),
+                         np.array([self.scale * z for z in slopes]))
+            else:
+                d = x + self.offset
+                found = (self.scale * self.profile.irregularity(d),
+                         self.scale * self.profile.slope(d))
             for array in found:
                 array.flags.writeable = False
             if self.reuse:
@@ -347,6 +359,44 @@ class _RailSurface:
                     self._values.pop(next(iter(self._values)))
                 self._values[key] = found
         return found[0], found[1] * speed
+
+
+_FEW_POINTS = 8
+"""Up to this many contacts the rail surface evaluates its spline on Python floats."""
+
+
+class _SplinePieces:
+    """A ``SmoothProfile``'s z(x) and dz/dx at a few points on Python floats, the numbers of
+    its scipy splines bit for bit (the same not-a-knot spline of the profile's samples, the
+    same interval search and the same sum of the pieces' powers as scipy's PPoly evaluation,
+    on IEEE doubles; tested): a tenth of the cost of two spline calls with their range
+    checks for two contacts (issue 15). The positions must lie on the profile."""
+
+    def __init__(self, profile: SmoothProfile) -> None:
+        spline = interpolate.CubicSpline(profile.profile.distance, profile.profile.irregularity)
+        self.breaks = spline.x.tolist()
+        self.last = len(self.breaks) - 2
+        self.value = spline.c.T.tolist()
+        self.slope = spline.derivative(1).c.T.tolist()
+
+    @staticmethod
+    def _sum(coefficients: list[float], s: float) -> float:
+        # scipy's evaluate_poly1: terms from the constant up, powers of s accumulated
+        result, power = 0.0, 1.0
+        for c in reversed(coefficients):
+            result = result + c * power
+            power *= s
+        return result
+
+    def evaluate(self, distances: list[float]) -> tuple[list[float], list[float]]:
+        """(z m, dz/dx) at the profile distances (m)."""
+        values, slopes = [], []
+        for d in distances:
+            i = min(max(bisect_right(self.breaks, d) - 1, 0), self.last)
+            s = d - self.breaks[i]
+            values.append(self._sum(self.value[i], s))
+            slopes.append(self._sum(self.slope[i], s))
+        return values, slopes
 
 
 class _Setup:
@@ -374,7 +424,12 @@ class _Setup:
         return self._compliance
 
 
-def _off_track(x: np.ndarray, length: float) -> str | None:
+def _kept(array: np.ndarray) -> np.ndarray:
+    """``array`` if it is read-only (it cannot change), else a copy."""
+    return array if not array.flags.writeable else array.copy()
+
+
+def _off_track(x: np.ndarray | list[float], length: float) -> str | None:
     """None, or which contact lies outside the modelled track [0, length]."""
     for i, xi in enumerate(x):
         if not 0.0 <= xi <= length:
@@ -605,23 +660,27 @@ class TrackFmuCore:
                     f"{run.time!r} s (restore a state or step from the FMU's time)")
         if not (math.isfinite(step_size) and step_size > 0.0):
             return f"step size {step_size!r} s: must be a finite positive number"
-        where = f"step from t = {current_time!r} s over {step_size!r} s not completed"
+        def where() -> str:
+            return f"step from t = {current_time!r} s over {step_size!r} s not completed"
+
+        xs, forces = run.x.tolist(), run.force.tolist()
         for i in range(self._n):
-            if not math.isfinite(run.x[i]):
-                return f"{where}: contact[{i + 1}].x = {float(run.x[i])!r} m is not finite"
-            if not math.isfinite(run.force[i]):
-                return f"{where}: contact[{i + 1}].force = {float(run.force[i])!r} N is not finite"
+            if not math.isfinite(xs[i]):
+                return f"{where()}: contact[{i + 1}].x = {xs[i]!r} m is not finite"
+            if not math.isfinite(forces[i]):
+                return f"{where()}: contact[{i + 1}].force = {forces[i]!r} N is not finite"
         setup = self.setup()
-        reason = _off_track(run.x, setup.params.track_length) or setup.surface.check(run.x)
+        reason = _off_track(xs, setup.params.track_length) or setup.surface.check(xs)
         if reason is not None:
-            return f"{where}: {reason}"
+            return f"{where()}: {reason}"
         assert run.state is not None
         try:
             state, out = setup.track.step(run.state, run.x, run.force, step_size)
             outputs = self._compose(setup, state, out)
         except ValueError as error:  # names the contact and its position
-            return f"{where}: {error}"
-        self._last_step = (state.x.copy(), state.speed.copy(), float(step_size),
+            return f"{where()}: {error}"
+        # the step's positions and speeds are read-only in the state: shared, not copied
+        self._last_step = (_kept(state.x), _kept(state.speed), float(step_size),
                            float(run.state.previous_step))
         self._last_jacobian = out.jacobian
         run.state = state

@@ -88,9 +88,10 @@ def compiled_modal_step() -> Callable[..., tuple[np.ndarray, ...]] | None:
 
     def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp):
         # wk, wk_rate unused without the Jacobian: any complex arrays of the modes
-        return kernel(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
-                      np.ascontiguousarray(force, dtype=float), float(h), float(hp), E, E,
-                      False)[:7]
+        q, g, rate, qdot, sums, _ = kernel(
+            E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
+            np.ascontiguousarray(force, dtype=float), float(h), float(hp), E, E, False)
+        return q, g, rate, qdot, sums[0], sums[1], sums[2]
 
     return modal_step
 
@@ -106,9 +107,10 @@ def compiled_modal_step_jacobian() -> Callable[..., tuple[np.ndarray, ...]] | No
 
     def modal_step_jacobian(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force,
                             h, hp, wk, wk_rate):
-        return kernel(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
-                      np.ascontiguousarray(force, dtype=float), float(h), float(hp), wk,
-                      wk_rate, True)
+        q, g, rate, qdot, sums, jac = kernel(
+            E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
+            np.ascontiguousarray(force, dtype=float), float(h), float(hp), wk, wk_rate, True)
+        return q, g, rate, qdot, sums[0], sums[1], sums[2], jac[0], jac[1], jac[2]
 
     return modal_step_jacobian
 

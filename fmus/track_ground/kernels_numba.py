@@ -10,67 +10,113 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
+def _real_dots(row, row_dx, u, v):
+    """(Re row . u, Re row . v, Re row_dx . u) of complex vectors seen as interleaved floats,
+    summed over the modes in order."""
+    su = 0.0
+    sv = 0.0
+    sd = 0.0
+    for a in range(0, row.size, 2):
+        b = a + 1
+        su += row[a] * u[a] - row[b] * u[b]
+        sv += row[a] * v[a] - row[b] * v[b]
+        sd += row_dx[a] * u[a] - row_dx[b] * u[b]
+    return su, sv, sd
+
+
+@numba.njit(cache=True, nogil=True)
 def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp, wk,
                wk_rate, jacobian):
-    """One fused pass over the modes: end load g = F @ rows, the exact update of q for the
+    """The step's per-mode arithmetic: end load g = F @ rows, the exact update of q for the
     quadratic load, the end load rate, dq/dt, and the three contractions the rail outputs need
-    (rows @ (w q), rows @ (w dq/dt), rows_dx @ (w q)), real parts; with ``jacobian``, in the
-    same pass, their derivatives with respect to the end forces: Re(rows wk rows^T),
-    Re(rows wk_rate rows^T), Re(rows_dx wk rows^T), (P, P) with [i, j] = d / d F_j (zeros
-    without)."""
+    (rows @ (w q), rows @ (w dq/dt), rows_dx @ (w q)), real parts, as ``sums`` (3, P); with
+    ``jacobian``, their derivatives with respect to the end forces, ``jac`` (3, P, P):
+    Re(rows wk rows^T), Re(rows wk_rate rows^T), Re(rows_dx wk rows^T), [k, i, j] = d / d F_j
+    (zeros without). Returns (q, g, rate, qdot, sums, jac).
+
+    Written on the real and imaginary parts (the complex arrays seen as interleaved floats;
+    the products are those of complex multiplication) and with the sums over the modes in
+    scalar accumulators, one contact (pair) at a time: a third faster than complex numbers
+    with all sums in memory in one loop (measured for 2 contacts). Divisions by h, hp and
+    h + hp are products with their inverses (results within an ulp of numpy's)."""
     m = q0.size
     p = force.size
     q = np.empty(m, dtype=np.complex128)
     g = np.empty(m, dtype=np.complex128)
     rate = np.empty(m, dtype=np.complex128)
     qdot = np.empty(m, dtype=np.complex128)
-    z = np.zeros(p)
-    vz = np.zeros(p)
-    dz = np.zeros(p)
-    jz = np.zeros((p, p))
-    jvz = np.zeros((p, p))
-    jdz = np.zeros((p, p))
+    wq = np.empty(2 * m)
+    wqd = np.empty(2 * m)
+    qv, gv, rv, dv = q.view(np.float64), g.view(np.float64), rate.view(np.float64), \
+        qdot.view(np.float64)
+    Ev, c0v, c1v, c2v = E.view(np.float64), c0.view(np.float64), c1.view(np.float64), \
+        c2.view(np.float64)
+    q0v, g0v, gpv, lv = q0.view(np.float64), g0.view(np.float64), g_prev.view(np.float64), \
+        lam.view(np.float64)
+    rows_v = rows.view(np.float64)
+    rows_dxv = rows_dx.view(np.float64)
     curved = hp > 0.0
-    hh = h + hp
+    inv_h = 1.0 / h
+    inv_hp = 1.0 / hp if curved else 0.0
+    inv_hh = 1.0 / (h + hp)
     for n in range(m):
-        gn = 0j
+        a = 2 * n
+        b = a + 1
+        gr = 0.0
+        gi = 0.0
         for i in range(p):
-            gn += force[i] * rows[i, n]
-        # complex / real written per component: the numbers of numpy's complex division by
-        # a real (Smith's algorithm for a zero imaginary part), without its cost
-        d = gn - g0[n]
-        slope = complex(d.real / h, d.imag / h)
+            gr += force[i] * rows_v[i, a]
+            gi += force[i] * rows_v[i, b]
+        sr = (gr - g0v[a]) * inv_h
+        si = (gi - g0v[b]) * inv_h
         if curved:
-            d = g0[n] - g_prev[n]
-            d = slope - complex(d.real / hp, d.imag / hp)
-            curvature = complex(d.real / hh, d.imag / hh)
+            cr = (sr - (g0v[a] - gpv[a]) * inv_hp) * inv_hh
+            ci = (si - (g0v[b] - gpv[b]) * inv_hp) * inv_hh
         else:
-            curvature = 0j
-        qn = E[n] * q0[n] + c0[n] * g0[n] + c1[n] * gn + c2[n] * curvature
-        qd = lam[n] * qn + gn
-        q[n] = qn
-        g[n] = gn
-        rate[n] = slope + curvature * h
-        qdot[n] = qd
-        wq = weight[n] * qn
-        wqd = weight[n] * qd
-        for i in range(p):
-            r = rows[i, n]
-            rd = rows_dx[i, n]
-            z[i] += r.real * wq.real - r.imag * wq.imag
-            vz[i] += r.real * wqd.real - r.imag * wqd.imag
-            dz[i] += rd.real * wq.real - rd.imag * wq.imag
-        if jacobian:
-            for j in range(p):
-                a = wk[n] * rows[j, n]
-                b = wk_rate[n] * rows[j, n]
-                for i in range(p):
-                    r = rows[i, n]
-                    rd = rows_dx[i, n]
-                    jz[i, j] += r.real * a.real - r.imag * a.imag
-                    jvz[i, j] += r.real * b.real - r.imag * b.imag
-                    jdz[i, j] += rd.real * a.real - rd.imag * a.imag
-    return q, g, rate, qdot, z, vz, dz, jz, jvz, jdz
+            cr = 0.0
+            ci = 0.0
+        qr = ((Ev[a] * q0v[a] - Ev[b] * q0v[b]) + (c0v[a] * g0v[a] - c0v[b] * g0v[b])
+              + (c1v[a] * gr - c1v[b] * gi) + (c2v[a] * cr - c2v[b] * ci))
+        qi = ((Ev[a] * q0v[b] + Ev[b] * q0v[a]) + (c0v[a] * g0v[b] + c0v[b] * g0v[a])
+              + (c1v[a] * gi + c1v[b] * gr) + (c2v[a] * ci + c2v[b] * cr))
+        dr = (lv[a] * qr - lv[b] * qi) + gr
+        di = (lv[a] * qi + lv[b] * qr) + gi
+        qv[a] = qr
+        qv[b] = qi
+        gv[a] = gr
+        gv[b] = gi
+        rv[a] = sr + cr * h
+        rv[b] = si + ci * h
+        dv[a] = dr
+        dv[b] = di
+        w = weight[n]
+        wq[a] = w * qr
+        wq[b] = w * qi
+        wqd[a] = w * dr
+        wqd[b] = w * di
+    sums = np.empty((3, p))
+    for i in range(p):
+        sums[0, i], sums[1, i], sums[2, i] = _real_dots(rows_v[i], rows_dxv[i], wq, wqd)
+    jac = np.zeros((3, p, p))
+    if jacobian:
+        kv = wk.view(np.float64)
+        krv = wk_rate.view(np.float64)
+        u = wq  # reused: wk rows_j and wk_rate rows_j
+        v = wqd
+        for j in range(p):
+            for n in range(m):
+                a = 2 * n
+                b = a + 1
+                ra = rows_v[j, a]
+                rb = rows_v[j, b]
+                u[a] = kv[a] * ra - kv[b] * rb
+                u[b] = kv[a] * rb + kv[b] * ra
+                v[a] = krv[a] * ra - krv[b] * rb
+                v[b] = krv[a] * rb + krv[b] * ra
+            for i in range(p):
+                jac[0, i, j], jac[1, i, j], jac[2, i, j] = _real_dots(rows_v[i], rows_dxv[i],
+                                                                      u, v)
+    return q, g, rate, qdot, sums, jac
 
 
 @numba.njit(cache=True, nogil=True)
