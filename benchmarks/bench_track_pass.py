@@ -10,8 +10,10 @@ master's predictor sends (2e-15 m off the exact ones: new positions), forces, do
 rail outputs read as floats; the step Jacobian read (every ``jacobian.*`` value, as the
 Newton coupling does after the first pass); pass 2: restore, the exact positions, other
 forces; pass 3: restore, the same positions, other forces; the probes read once. Printed:
-microseconds of each (a pass = restore + inputs + do_step + rail outputs), for the numba
-kernels and the numpy fallback (``RAILCOSIM_NUMBA=0``).
+microseconds of each (a pass = restore + inputs + do_step + rail outputs) and of the whole
+step, for the numba kernels and the numpy fallback (``RAILCOSIM_NUMBA=0``). The new path
+computes the modal state of a repeated pass when it is read (here by the probes), so the
+whole step is the fair comparison.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_track_pass.py [--base REV] [--bays 100]
         [--contacts 2] [--steps 100] [--repeats 5]
@@ -108,6 +110,7 @@ def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
         [out.probes[name] for name in out.probes]
         parts["probes read"] += time.perf_counter() - started
         t += H
+    parts["whole step (all above)"] = sum(parts.values())
     return {key: value / steps for key, value in parts.items()}
 
 

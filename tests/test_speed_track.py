@@ -220,3 +220,20 @@ def test_fmu_core_iterated_like_a_master_equals_the_previous_path(ci_track, monk
     for got_j, want_j in zip(new_jac, old_jac, strict=True):
         assert _relative(got_j[:2], want_j[:2]) <= 1e-12
         assert _relative(got_j[2:], want_j[2:]) <= 1e-12
+
+
+def test_rail_surface_spline_on_floats_equals_scipys_bit_for_bit():
+    """The rail surface's z(x) and dz/dx at a few points on Python floats (fmu_core
+    _SplinePieces) against the profile's scipy splines: equal bits on 4,000 random points, at
+    every sample (the pieces' ends) and at both ends of the profile."""
+    from railcosim_fmus.track_ground.fmu_core import _SplinePieces
+    from railcosim_fmus.track_ground.profile import SmoothProfile, read_profile_csv
+
+    profile = SmoothProfile(read_profile_csv(default_profile_path()))
+    pieces = _SplinePieces(profile)
+    rng = np.random.default_rng(5)
+    points = np.concatenate([rng.uniform(profile.start, profile.end, 4000),
+                             profile.profile.distance, [profile.start, profile.end]])
+    values, slopes = pieces.evaluate(points.tolist())
+    assert np.array_equal(np.array(values), profile.irregularity(points))
+    assert np.array_equal(np.array(slopes), profile.slope(points))

@@ -54,6 +54,7 @@ import numpy as np
 from .compliance import assemble_compliance
 from .kernels import (
     compiled_contact_geometry,
+    compiled_modal_state,
     compiled_modal_step,
     compiled_modal_step_jacobian,
     modal_jacobian_numpy,
@@ -83,6 +84,11 @@ when first needed, by BLAS."""
 SAME_POSITION_ULPS = 4
 """With ``affine``: end positions within this many units in the last place (of max(|x|, 1 m))
 of a kept step's are that step's positions (see :class:`MovingLoadTrack`)."""
+
+
+def _modal_state_numpy(*args: object) -> tuple[np.ndarray, ...]:
+    """(q, g, dg/dt, dq/dt) of :func:`.kernels.modal_step_numpy`."""
+    return modal_step_numpy(*args)[:4]  # type: ignore[arg-type]
 
 
 def reuse_default() -> bool:
@@ -353,6 +359,7 @@ class MovingLoadTrack:
         self._modal_step = kernel or modal_step_numpy
         self._modal_step_jacobian = compiled_modal_step_jacobian() if kernel else None
         self._contact_geometry = compiled_contact_geometry() if kernel else None
+        self._modal_state = (compiled_modal_state() if kernel else None) or _modal_state_numpy
         self.compiled = kernel is not None
         """Whether the numba kernel does the per-mode arithmetic of a step."""
         self._step_cache: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
@@ -655,7 +662,12 @@ class MovingLoadTrack:
                          speed=(x_end - state.x) / h,
                          modal_load_rate=load_rate,
                          previous_load=_shared(state.modal_load),
-                         previous_force=_shared(state.force), previous_step=float(h)).freeze()
+                         previous_force=_shared(state.force), previous_step=float(h),
+                         support_force=_EMPTY, support_force_rate=_EMPTY,
+                         previous_support_force=_EMPTY)
+        # read-only like TrackState.freeze(): the others are shared read-only arrays already
+        for array in (q, g_end, load_rate, new.force, new.force_rate, new.speed):
+            array.flags.writeable = False
         out = self._outputs(new, geo, (qdot, *sums))
         if affine:
             speed = new.speed
@@ -688,14 +700,12 @@ class MovingLoadTrack:
         force = _frozen(np.array(forces))
         force_rate = _frozen(np.array(rates))
         E, c0, c1, c2 = self._coefficients(h)
-        step = self._modal_step
+        step = self._modal_state
         w, lam = self.rail.weight, self.rail.eigenvalues
 
         def modal() -> tuple[np.ndarray, ...]:
-            q, g, rate, qdot, *_ = step(E, c0, c1, c2, state.q, state.modal_load,
-                                        state.previous_load, geo.rows, geo.rows_dx, w, lam,
-                                        force, h, hp)
-            return q, g, rate, qdot
+            return step(E, c0, c1, c2, state.q, state.modal_load, state.previous_load,
+                        geo.rows, geo.rows_dx, w, lam, force, h, hp)
 
         new = _PendingTrackState(
             modal, x=geo.x, force=force, force_rate=force_rate, speed=plan.speed,

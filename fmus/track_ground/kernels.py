@@ -24,7 +24,7 @@ import numpy as np
 from ..common.jit import load_kernels
 
 __all__ = ["contact_load", "modal_step_numpy", "modal_jacobian_numpy", "compiled_modal_step",
-           "compiled_modal_step_jacobian", "compiled_contact_geometry"]
+           "compiled_modal_step_jacobian", "compiled_modal_state", "compiled_contact_geometry"]
 
 
 def contact_load(force: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -90,10 +90,26 @@ def compiled_modal_step() -> Callable[..., tuple[np.ndarray, ...]] | None:
         # wk, wk_rate unused without the Jacobian: any complex arrays of the modes
         q, g, rate, qdot, sums, _ = kernel(
             E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
-            np.ascontiguousarray(force, dtype=float), float(h), float(hp), E, E, False)
+            np.ascontiguousarray(force, dtype=float), float(h), float(hp), E, E, 1)
         return q, g, rate, qdot, sums[0], sums[1], sums[2]
 
     return modal_step
+
+
+def compiled_modal_state() -> Callable[..., tuple[np.ndarray, ...]] | None:
+    """The numba kernel with the arguments of :func:`modal_step_numpy` giving only the state
+    part of its result, (q, g, dg/dt, dq/dt), or None."""
+    module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
+    if module is None:
+        return None
+    kernel = module.modal_step
+
+    def modal_state(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp):
+        return kernel(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
+                      np.ascontiguousarray(force, dtype=float), float(h), float(hp), E, E,
+                      0)[:4]
+
+    return modal_state
 
 
 def compiled_modal_step_jacobian() -> Callable[..., tuple[np.ndarray, ...]] | None:
@@ -109,7 +125,7 @@ def compiled_modal_step_jacobian() -> Callable[..., tuple[np.ndarray, ...]] | No
                             h, hp, wk, wk_rate):
         q, g, rate, qdot, sums, jac = kernel(
             E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
-            np.ascontiguousarray(force, dtype=float), float(h), float(hp), wk, wk_rate, True)
+            np.ascontiguousarray(force, dtype=float), float(h), float(hp), wk, wk_rate, 2)
         return q, g, rate, qdot, sums[0], sums[1], sums[2], jac[0], jac[1], jac[2]
 
     return modal_step_jacobian

@@ -26,13 +26,14 @@ def _real_dots(row, row_dx, u, v):
 
 @numba.njit(cache=True, nogil=True)
 def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp, wk,
-               wk_rate, jacobian):
+               wk_rate, parts):
     """The step's per-mode arithmetic: end load g = F @ rows, the exact update of q for the
     quadratic load, the end load rate, dq/dt, and the three contractions the rail outputs need
-    (rows @ (w q), rows @ (w dq/dt), rows_dx @ (w q)), real parts, as ``sums`` (3, P); with
-    ``jacobian``, their derivatives with respect to the end forces, ``jac`` (3, P, P):
-    Re(rows wk rows^T), Re(rows wk_rate rows^T), Re(rows_dx wk rows^T), [k, i, j] = d / d F_j
-    (zeros without). Returns (q, g, rate, qdot, sums, jac).
+    (rows @ (w q), rows @ (w dq/dt), rows_dx @ (w q)), real parts, as ``sums`` (3, P) (if
+    ``parts`` >= 1, else zeros); with ``parts`` = 2 also their derivatives with respect to the
+    end forces, ``jac`` (3, P, P): Re(rows wk rows^T), Re(rows wk_rate rows^T),
+    Re(rows_dx wk rows^T), [k, i, j] = d / d F_j (else zeros). Returns (q, g, rate, qdot,
+    sums, jac).
 
     Written on the real and imaginary parts (the complex arrays seen as interleaved floats;
     the products are those of complex multiplication) and with the sums over the modes in
@@ -94,11 +95,11 @@ def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force,
         wq[b] = w * qi
         wqd[a] = w * dr
         wqd[b] = w * di
-    sums = np.empty((3, p))
-    for i in range(p):
+    sums = np.zeros((3, p))
+    for i in range(p if parts >= 1 else 0):
         sums[0, i], sums[1, i], sums[2, i] = _real_dots(rows_v[i], rows_dxv[i], wq, wqd)
     jac = np.zeros((3, p, p))
-    if jacobian:
+    if parts >= 2:
         kv = wk.view(np.float64)
         krv = wk_rate.view(np.float64)
         u = wq  # reused: wk rows_j and wk_rate rows_j
