@@ -10,6 +10,13 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
+def _floats(array):
+    """A complex array seen as interleaved floats (re, im) (one helper: every ``view`` call
+    site costs numba a fifth of a second to compile)."""
+    return array.view(np.float64)
+
+
+@numba.njit(cache=True, nogil=True)
 def _real_dots(row, row_dx, u, v):
     """(Re row . u, Re row . v, Re row_dx . u) of complex vectors seen as interleaved floats,
     summed over the modes in order."""
@@ -48,14 +55,11 @@ def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force,
     qdot = np.empty(m, dtype=np.complex128)
     wq = np.empty(2 * m)
     wqd = np.empty(2 * m)
-    qv, gv, rv, dv = q.view(np.float64), g.view(np.float64), rate.view(np.float64), \
-        qdot.view(np.float64)
-    Ev, c0v, c1v, c2v = E.view(np.float64), c0.view(np.float64), c1.view(np.float64), \
-        c2.view(np.float64)
-    q0v, g0v, gpv, lv = q0.view(np.float64), g0.view(np.float64), g_prev.view(np.float64), \
-        lam.view(np.float64)
-    rows_v = rows.view(np.float64)
-    rows_dxv = rows_dx.view(np.float64)
+    qv, gv, rv, dv = _floats(q), _floats(g), _floats(rate), _floats(qdot)
+    Ev, c0v, c1v, c2v = _floats(E), _floats(c0), _floats(c1), _floats(c2)
+    q0v, g0v, gpv, lv = _floats(q0), _floats(g0), _floats(g_prev), _floats(lam)
+    rows_v = _floats(rows)
+    rows_dxv = _floats(rows_dx)
     curved = hp > 0.0
     inv_h = 1.0 / h
     inv_hp = 1.0 / hp if curved else 0.0
@@ -100,8 +104,8 @@ def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force,
         sums[0, i], sums[1, i], sums[2, i] = _real_dots(rows_v[i], rows_dxv[i], wq, wqd)
     jac = np.zeros((3, p, p))
     if parts >= 2:
-        kv = wk.view(np.float64)
-        krv = wk_rate.view(np.float64)
+        kv = _floats(wk)
+        krv = _floats(wk_rate)
         u = wq  # reused: wk rows_j and wk_rate rows_j
         v = wqd
         for j in range(p):
