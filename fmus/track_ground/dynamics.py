@@ -40,6 +40,16 @@ a snapshot can share them, and writing into one fails loudly instead of corrupti
 state. ``MovingLoadTrack(..., reuse=False)`` (or ``RAILCOSIM_REUSE=0``) computes
 everything afresh in every call, the previous behaviour, for comparisons; the numbers are the
 same bit for bit.
+
+Affine passes (issue 15; ``affine=True``, which the track FMU sets). For a given start state,
+end positions and h the step is affine in the end forces (:mod:`.compliance`): the first call
+computes it as above and keeps its outputs and Jacobian (:class:`_StepPlan`; the compiled
+kernel computes the Jacobian in the same loop); a repeated call with other forces, a master's
+next pass, costs a (2P, P) product, and its state's modal arrays are computed only when read
+(:class:`_PendingTrackState`: by the next step, the probes or a copy), by the same kernel, so
+they equal a direct step's. Outputs agree with a direct step to round-off (tested to 1e-12,
+measured 2e-15); end positions within :data:`SAME_POSITION_ULPS` ulps of a kept step's are
+that step (see :class:`MovingLoadTrack`).
 """
 
 from __future__ import annotations
