@@ -10,41 +10,186 @@ import numpy as np
 
 
 @numba.njit(cache=True, nogil=True)
-def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp):
-    """One fused pass over the modes: end load g = F @ rows, the exact update of q for the
+def _floats(array):
+    """A complex array seen as interleaved floats (re, im) (one helper: every ``view`` call
+    site costs numba a fifth of a second to compile)."""
+    return array.view(np.float64)
+
+
+@numba.njit(cache=True, nogil=True)
+def _real_dots(row, row_dx, u, v):
+    """(Re row . u, Re row . v, Re row_dx . u) of complex vectors seen as interleaved floats,
+    summed over the modes in order."""
+    su = 0.0
+    sv = 0.0
+    sd = 0.0
+    for a in range(0, row.size, 2):
+        b = a + 1
+        su += row[a] * u[a] - row[b] * u[b]
+        sv += row[a] * v[a] - row[b] * v[b]
+        sd += row_dx[a] * u[a] - row_dx[b] * u[b]
+    return su, sv, sd
+
+
+@numba.njit(cache=True, nogil=True)
+def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp, wk,
+               wk_rate, parts):
+    """The step's per-mode arithmetic: end load g = F @ rows, the exact update of q for the
     quadratic load, the end load rate, dq/dt, and the three contractions the rail outputs need
-    (rows @ (w q), rows @ (w dq/dt), rows_dx @ (w q)), real parts."""
+    (rows @ (w q), rows @ (w dq/dt), rows_dx @ (w q)), real parts, as ``sums`` (3, P) (if
+    ``parts`` >= 1, else zeros); with ``parts`` = 2 also their derivatives with respect to the
+    end forces, ``jac`` (3, P, P): Re(rows wk rows^T), Re(rows wk_rate rows^T),
+    Re(rows_dx wk rows^T), [k, i, j] = d / d F_j (else zeros). Returns (q, g, rate, qdot,
+    sums, jac).
+
+    Written on the real and imaginary parts (the complex arrays seen as interleaved floats;
+    the products are those of complex multiplication) and with the sums over the modes in
+    scalar accumulators, one contact (pair) at a time: a third faster than complex numbers
+    with all sums in memory in one loop (measured for 2 contacts). Divisions by h, hp and
+    h + hp are products with their inverses (results within an ulp of numpy's)."""
     m = q0.size
     p = force.size
     q = np.empty(m, dtype=np.complex128)
     g = np.empty(m, dtype=np.complex128)
     rate = np.empty(m, dtype=np.complex128)
     qdot = np.empty(m, dtype=np.complex128)
-    z = np.zeros(p)
-    vz = np.zeros(p)
-    dz = np.zeros(p)
+    wq = np.empty(2 * m)
+    wqd = np.empty(2 * m)
+    qv, gv, rv, dv = _floats(q), _floats(g), _floats(rate), _floats(qdot)
+    Ev, c0v, c1v, c2v = _floats(E), _floats(c0), _floats(c1), _floats(c2)
+    q0v, g0v, gpv, lv = _floats(q0), _floats(g0), _floats(g_prev), _floats(lam)
+    rows_v = _floats(rows)
+    rows_dxv = _floats(rows_dx)
     curved = hp > 0.0
+    inv_h = 1.0 / h
+    inv_hp = 1.0 / hp if curved else 0.0
+    inv_hh = 1.0 / (h + hp)
     for n in range(m):
-        gn = 0j
+        a = 2 * n
+        b = a + 1
+        gr = 0.0
+        gi = 0.0
         for i in range(p):
-            gn += force[i] * rows[i, n]
-        slope = (gn - g0[n]) / h
+            gr += force[i] * rows_v[i, a]
+            gi += force[i] * rows_v[i, b]
+        sr = (gr - g0v[a]) * inv_h
+        si = (gi - g0v[b]) * inv_h
         if curved:
-            curvature = (slope - (g0[n] - g_prev[n]) / hp) / (h + hp)
+            cr = (sr - (g0v[a] - gpv[a]) * inv_hp) * inv_hh
+            ci = (si - (g0v[b] - gpv[b]) * inv_hp) * inv_hh
         else:
-            curvature = 0j
-        qn = E[n] * q0[n] + c0[n] * g0[n] + c1[n] * gn + c2[n] * curvature
-        qd = lam[n] * qn + gn
-        q[n] = qn
-        g[n] = gn
-        rate[n] = slope + curvature * h
-        qdot[n] = qd
-        wq = weight[n] * qn
-        wqd = weight[n] * qd
+            cr = 0.0
+            ci = 0.0
+        qr = ((Ev[a] * q0v[a] - Ev[b] * q0v[b]) + (c0v[a] * g0v[a] - c0v[b] * g0v[b])
+              + (c1v[a] * gr - c1v[b] * gi) + (c2v[a] * cr - c2v[b] * ci))
+        qi = ((Ev[a] * q0v[b] + Ev[b] * q0v[a]) + (c0v[a] * g0v[b] + c0v[b] * g0v[a])
+              + (c1v[a] * gi + c1v[b] * gr) + (c2v[a] * ci + c2v[b] * cr))
+        dr = (lv[a] * qr - lv[b] * qi) + gr
+        di = (lv[a] * qi + lv[b] * qr) + gi
+        qv[a] = qr
+        qv[b] = qi
+        gv[a] = gr
+        gv[b] = gi
+        rv[a] = sr + cr * h
+        rv[b] = si + ci * h
+        dv[a] = dr
+        dv[b] = di
+        w = weight[n]
+        wq[a] = w * qr
+        wq[b] = w * qi
+        wqd[a] = w * dr
+        wqd[b] = w * di
+    sums = np.zeros((3, p))
+    for i in range(p if parts >= 1 else 0):
+        sums[0, i], sums[1, i], sums[2, i] = _real_dots(rows_v[i], rows_dxv[i], wq, wqd)
+    jac = np.zeros((3, p, p))
+    if parts >= 2:
+        kv = _floats(wk)
+        krv = _floats(wk_rate)
+        u = wq  # reused: wk rows_j and wk_rate rows_j
+        v = wqd
+        for j in range(p):
+            for n in range(m):
+                a = 2 * n
+                b = a + 1
+                ra = rows_v[j, a]
+                rb = rows_v[j, b]
+                u[a] = kv[a] * ra - kv[b] * rb
+                u[b] = kv[a] * rb + kv[b] * ra
+                v[a] = krv[a] * ra - krv[b] * rb
+                v[b] = krv[a] * rb + krv[b] * ra
+            for i in range(p):
+                jac[0, i, j], jac[1, i, j], jac[2, i, j] = _real_dots(rows_v[i], rows_dxv[i],
+                                                                      u, v)
+    return q, g, rate, qdot, sums, jac
+
+
+@numba.njit(cache=True, nogil=True)
+def contact_geometry(rail_x, rail_phi, shapes, residual, probe_residual, x):
+    """What depends on the contact positions x alone (``dynamics.MovingLoadTrack._geometry``):
+    element, Timoshenko shape functions n, dn (P, 4) (the expressions of
+    ``rail._locate_few``), the modal rows of w and dw/dx from ``shapes`` (the complex rail
+    shapes as interleaved floats, (2 n_nodes, 2 m)), the residual flexibility between the
+    contacts and its derivatives dG/dx_i, dG/dx_j, and the residual flexibility from the
+    probe points (rows of ``probe_residual``) to the contacts and its x-derivative. The
+    positions must lie on the rail (checked by the caller)."""
+    p = x.size
+    width = shapes.shape[1]
+    element = np.empty(p, dtype=np.int64)
+    n = np.empty((p, 4))
+    dn = np.empty((p, 4))
+    last = rail_x.size - 2
+    for i in range(p):
+        e = np.searchsorted(rail_x, x[i], side="right") - 1
+        e = min(max(e, 0), last)
+        element[i] = e
+        left = rail_x[e]
+        right = rail_x[e + 1]
+        xi = (x[i] - left) / (right - left)
+        length = right - left
+        phi = rail_phi[e]
+        s = 1.0 / (1.0 + phi)
+        x2 = xi * xi
+        x3 = xi * xi * xi
+        n[i, 0] = s * (2 * x3 - 3 * x2 - phi * xi + 1 + phi)
+        n[i, 1] = s * length * (x3 - (2 + phi / 2) * x2 + (1 + phi / 2) * xi)
+        n[i, 2] = s * (-2 * x3 + 3 * x2 + phi * xi)
+        n[i, 3] = s * length * (x3 - (1 - phi / 2) * x2 - (phi / 2) * xi)
+        dn[i, 0] = s * (6 * x2 - 6 * xi - phi) / length
+        dn[i, 1] = s * (3 * x2 - (4 + phi) * xi + (1 + phi / 2))
+        dn[i, 2] = s * (-6 * x2 + 6 * xi + phi) / length
+        dn[i, 3] = s * (3 * x2 - (2 - phi) * xi - phi / 2)
+    rows = np.empty((p, width))
+    rows_dx = np.empty((p, width))
+    for i in range(p):
+        first = 2 * element[i]
+        n0, n1, n2, n3 = n[i, 0], n[i, 1], n[i, 2], n[i, 3]
+        d0, d1, d2, d3 = dn[i, 0], dn[i, 1], dn[i, 2], dn[i, 3]
+        for c in range(width):
+            s0 = shapes[first, c]
+            s1 = shapes[first + 1, c]
+            s2 = shapes[first + 2, c]
+            s3 = shapes[first + 3, c]
+            rows[i, c] = n0 * s0 + n1 * s1 + n2 * s2 + n3 * s3
+            rows_dx[i, c] = d0 * s0 + d1 * s1 + d2 * s2 + d3 * s3
+    flex = np.zeros((p, p))
+    flex_da = np.zeros((p, p))
+    flex_db = np.zeros((p, p))
+    for i in range(p):
+        for j in range(p):
+            for d in range(4):
+                for e in range(4):
+                    r = residual[2 * element[i] + d, 2 * element[j] + e]
+                    flex[i, j] += n[i, d] * r * n[j, e]
+                    flex_da[i, j] += dn[i, d] * r * n[j, e]
+                    flex_db[i, j] += n[i, d] * r * dn[j, e]
+    k = probe_residual.shape[0]
+    probe = np.zeros((k, p))
+    probe_dx = np.zeros((k, p))
+    for row in range(k):
         for i in range(p):
-            r = rows[i, n]
-            rd = rows_dx[i, n]
-            z[i] += r.real * wq.real - r.imag * wq.imag
-            vz[i] += r.real * wqd.real - r.imag * wqd.imag
-            dz[i] += rd.real * wq.real - rd.imag * wq.imag
-    return q, g, rate, qdot, z, vz, dz
+            for d in range(4):
+                r = probe_residual[row, 2 * element[i] + d]
+                probe[row, i] += r * n[i, d]
+                probe_dx[row, i] += r * dn[i, d]
+    return element, n, dn, rows, rows_dx, flex, flex_da, flex_db, probe, probe_dx
