@@ -54,8 +54,8 @@ from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
 from ..common.errors import ParameterError
 from ..common.jit import numba_wanted
 from ..common.schema import schema_fields
-from .jacobian import StepJacobianRecord
-from .kernels import compiled_rk4
+from .jacobian import StepJacobianRecord, step_jacobian
+from .kernels import compiled_rk4, compiled_vehicle_kernels
 from .model import (
     RailMotion,
     VehicleModel,
@@ -64,10 +64,12 @@ from .model import (
     VehicleStepError,
     build_model,
     evaluate,
+    reference_step,
     static_equilibrium,
     step,
 )
 from .parameters import VehicleParameters, x2000_parameters
+from .stepper import StepPlan, plan_for, stage_fractions
 from .wheel_defects import OutOfRound, WheelDefects, WheelFlat, WheelTread
 
 DEFAULT_SPEED = 200.0 / 3.6
@@ -288,9 +290,26 @@ def _reuse_default() -> bool:
     return os.environ.get("RAILCOSIM_REUSE", "1").strip() != "0"
 
 
+@dataclass(frozen=True)
+class _StepSetup:
+    """What every step of the current parameters needs, prepared once (issue 15)."""
+
+    plan: StepPlan | None
+    """The model's whole-step plan (railcosim_fmus.vehicle.stepper), None for a contact law
+    it does not cover (then the reference ``model.step``)."""
+    defects: WheelDefects | None
+    """The wheel defects if any is active, else None (round wheels: no drop work at all)."""
+
+
 class VehicleFmuCore:
     """Runtime behind the vehicle FMU for ``wheelset_count`` wheels (fixed when built), or for
-    another vehicle ``variant`` (a car: :mod:`railcosim_fmus.vehicle.car_fmu_core`)."""
+    another vehicle ``variant`` (a car: :mod:`railcosim_fmus.vehicle.car_fmu_core`).
+
+    A step runs in one call of a :class:`~railcosim_fmus.vehicle.stepper.StepPlan` (the numba
+    kernel, or its pure-Python fallback) and the getters read Python floats cached per step;
+    ``whole_step = False`` runs the previous path instead (``model.step`` on a
+    ``RailMotion``, outputs from ``evaluate``), kept as the reference of the tests and the
+    benchmarks."""
 
     def __init__(self, wheelset_count: int = 2, variant: VehicleVariant | None = None) -> None:
         variant = variant or BogieVariant(wheelset_count)
@@ -316,6 +335,13 @@ class VehicleFmuCore:
         self._model_cache: tuple[tuple[Any, ...], VehicleModel] | None = None
         self._defects_cache: tuple[tuple[Any, ...], WheelDefects] | None = None
         self._outputs: VehicleOutputs | None = None
+        self._values: list[float] | None = None
+        """The outputs at the current time as floats: [q, q', force, compression, q'']."""
+        self._setup: _StepSetup | None = None
+        """Prepared for the current parameters (None: to prepare; reset by every setter)."""
+        self.whole_step = True
+        self._ndof_cache: int | None = None
+        """Step with the whole-step plan (False: the previous path, for comparisons)."""
         self._static_state: VehicleState | None = None
         self._init_failure: str | None = None
         self._share = _reuse_default()
@@ -380,6 +406,7 @@ class VehicleFmuCore:
         self._require_not_initialised(name)
         self._run.wheel_values[name] = value
         self._model_cache = None
+        self._setup = None
         self._invalidate()
 
     def _require_not_initialised(self, name: str) -> None:
@@ -389,12 +416,14 @@ class VehicleFmuCore:
     def _set_parameter(self, name: str, value: float) -> None:
         self._require_not_initialised(name)
         self._run.parameter_values[name] = float(value)
+        self._setup = None
         self._invalidate()
 
     def _set_speed(self, value: float) -> None:
         self._require_not_initialised("speed")
         check_speed(value)
         self._run.speed = float(value)
+        self._setup = None
 
     def _set_first_wheel_position(self, value: float) -> None:
         self._require_not_initialised("first_wheel_position")
@@ -416,6 +445,7 @@ class VehicleFmuCore:
 
     def _invalidate(self) -> None:
         self._outputs = None
+        self._values = None
         self._static_state = None
 
     # ---------------------------------------------------------------------------- outputs
@@ -428,6 +458,11 @@ class VehicleFmuCore:
         return self._static_state
 
     def _current_outputs(self) -> VehicleOutputs:
+        if self._outputs is None and self._values is not None:
+            # after a whole step: the plan's outputs, as arrays
+            n = self._wheelset_count
+            values = np.array(self._values[2 * self._ndof:])
+            self._outputs = VehicleOutputs(values[:n], values[n:2 * n], values[2 * n:])
         if self._outputs is None:
             state = self._current_state()
             try:
@@ -439,6 +474,19 @@ class VehicleFmuCore:
                 self._outputs = VehicleOutputs(nan, nan, np.full(state.positions.size, math.nan))
         return self._outputs
 
+    def _value_list(self) -> list[float]:
+        """The outputs at the current time as Python floats (cached until the state changes):
+        [q, q', contact force, compression, q'']."""
+        values = self._values
+        if values is None:
+            state = self._current_state()
+            out = self._current_outputs()
+            values = [*state.positions.tolist(), *state.velocities.tolist(),
+                      *out.contact_force.tolist(), *out.compression.tolist(),
+                      *out.accelerations.tolist()]
+            self._values = values
+        return values
+
     def contact_position(self, index: int) -> float:
         """x of wheel ``index`` (0-based) at the current time (m)."""
         run = self._run
@@ -447,13 +495,20 @@ class VehicleFmuCore:
             self._run.parameter_values, index)
 
     def _position(self, dof: int) -> float:
-        return float(self._current_state().positions[dof])
+        return self._value_list()[dof]
 
     def _velocity(self, dof: int) -> float:
-        return float(self._current_state().velocities[dof])
+        return self._value_list()[self._ndof + dof]
 
     def _acceleration(self, dof: int) -> float:
-        return float(self._current_outputs().accelerations[dof])
+        return self._value_list()[2 * self._ndof + 2 * self._wheelset_count + dof]
+
+    @property
+    def _ndof(self) -> int:
+        """Number of degrees of freedom (fixed by the variant and the wheel count)."""
+        if self._ndof_cache is None:
+            self._ndof_cache = self.model().dof_count
+        return self._ndof_cache
 
     # ------------------------------------------------------------------------------ modes
     def setup_experiment(self, start_time: float) -> None:
@@ -468,8 +523,11 @@ class VehicleFmuCore:
         """
         try:
             self.model()
-            if self._compiled:
-                compiled_rk4()  # load (or compile) the optional kernel now, not at the first step
+            if self._compiled:  # load (or compile) the optional kernels now, not at a step
+                if self.whole_step:
+                    compiled_vehicle_kernels()
+                else:
+                    compiled_rk4()
             state = self._static_on(self._run.rail_now_z, self._run.start_time)
         except ValueError as error:  # includes VehicleStepError and ParameterError
             self._init_failure = f"initialisation failed: {error}"
@@ -496,6 +554,72 @@ class VehicleFmuCore:
                 f"doStep at communication point {current_time!r} s but the FMU is at "
                 f"{run.time!r} s (restore a state or step from the FMU's time)"
             )
+        setup = self._setup or self._prepare_steps()
+        plan = setup.plan
+        if plan is None or run.rail_from_first_step or not self.whole_step:
+            return self._reference_step(current_time, step_size)
+        try:
+            substeps = plan.substeps(step_size)
+        except VehicleStepError as error:
+            return f"step from t = {current_time!r} s over {step_size!r} s not completed: {error}"
+        drops = None if setup.defects is None else self._stage_drops(
+            setup.defects, current_time, step_size, substeps)
+        state = run.state
+        assert state is not None
+        start_z, start_vz = run.rail_now_z, run.rail_now_vz
+        end_z, end_vz = run.rail_z.copy(), run.rail_vz.copy()  # the setters change rail_z
+        result = plan.step(state.positions, state.velocities, start_z, start_vz, end_z, end_vz,
+                           step_size, substeps, drops)
+        if result is None:  # not completed: the reference gives the reason (module docstring)
+            return self._reference_step(current_time, step_size)
+        positions, velocities, values = result
+        jacobian = (plan, state, start_z, start_vz, end_z, end_vz, step_size, substeps, drops,
+                    current_time)
+        self._step_jacobian.record_lazy(lambda: self._jacobian_of(*jacobian))
+        run.state = VehicleState(positions, velocities)  # read-only arrays (plan.step)
+        run.time = current_time + step_size
+        run.rail_now_z, run.rail_now_vz = end_z, end_vz
+        self._outputs = None
+        self._values = values
+        self._static_state = None
+        return None
+
+    def _prepare_steps(self) -> _StepSetup:
+        """The plan and active defects of the current parameters (cached in ``_setup``)."""
+        model = self.model()
+        defects = self.wheel_defects()
+        self._setup = _StepSetup(plan_for(model, compiled=self._compiled),
+                                 defects if defects.active else None)
+        return self._setup
+
+    def _stage_drops(self, defects: WheelDefects, current_time: float, step_size: float,
+                     substeps: int) -> np.ndarray:
+        """Tread drop of each wheel at the step's RK4 stage times, (2 substeps + 1, n): the
+        values ``_step_profile`` gives the reference at the same fractions."""
+        profile = self._step_profile(current_time, step_size)
+        assert profile is not None  # defects are active
+        return np.array([profile(fraction) for fraction in stage_fractions(substeps)])
+
+    def _jacobian_of(self, plan: StepPlan, state: VehicleState, start_z: np.ndarray,
+                     start_vz: np.ndarray, end_z: np.ndarray, end_vz: np.ndarray,
+                     step_size: float, substeps: int, drops: np.ndarray | None,
+                     current_time: float) -> tuple[np.ndarray, np.ndarray]:
+        """The step Jacobian of a whole step: the compiled tangent-linear, or without numba
+        the numpy one of railcosim_fmus.vehicle.jacobian (the same derivative)."""
+        matrices = plan.tangent(state.positions, state.velocities, start_z, start_vz, end_z,
+                                end_vz, step_size, substeps, drops)
+        if matrices is None:
+            matrices = step_jacobian(plan.model, state,
+                                     RailMotion(start_z, start_vz, end_z, end_vz), step_size,
+                                     self._step_profile(current_time, step_size))
+        return matrices
+
+    def _reference_step(self, current_time: float, step_size: float) -> str | None:
+        """The previous path of :meth:`do_step` (its checks done): ``model.step`` on a
+        ``RailMotion`` with the numpy reference or the RK4 kernel of ``kernels.compiled_rk4``,
+        the Jacobian from railcosim_fmus.vehicle.jacobian; also the path of the first step
+        of a host that set no rail input in initialisation, and of laws without a plan."""
+        run = self._run
         assert run.state is not None
         if run.rail_from_first_step:
             # No rail input came before fmi2ExitInitializationMode (a host that knows nothing
@@ -516,9 +640,11 @@ class VehicleFmuCore:
         assert run.state is not None  # as asserted above (the first-step branch rebinds run)
         try:
             rail = RailMotion(run.rail_now_z, run.rail_now_vz, run.rail_z, run.rail_vz)
-            new_state, outputs = step(self.model(), run.state, rail, step_size,
-                                      self._step_profile(current_time, step_size),
-                                      use_compiled=self._compiled)
+            # the whole-step path (model.step) unless the previous path is asked for
+            stepper = step if self.whole_step else reference_step
+            new_state, outputs = stepper(self.model(), run.state, rail, step_size,
+                                         self._step_profile(current_time, step_size),
+                                         use_compiled=self._compiled)
         except VehicleStepError as error:
             return f"step from t = {current_time!r} s over {step_size!r} s not completed: {error}"
         self._step_jacobian.record(self.model(), run.state, rail, step_size,
@@ -529,6 +655,7 @@ class VehicleFmuCore:
         run.rail_now_z = run.rail_z.copy()
         run.rail_now_vz = run.rail_vz.copy()
         self._outputs = outputs
+        self._values = None
         self._static_state = None
         return None
 
@@ -544,15 +671,20 @@ class VehicleFmuCore:
 
     # ---------------------------------------------------------------------- FMU snapshots
     def snapshot(self) -> dict[str, Any]:
-        """Independent copy of the complete mutable state (for fmi2GetFMUstate)."""
+        """Independent copy of the complete mutable state (for fmi2GetFMUstate), with the
+        output floats and the step setup of that state (both never modified, so shared)."""
         run = self._run.copy() if self._share else copy.deepcopy(self._run)
-        return {"runtime": run, "step_jacobian": self._step_jacobian.snapshot()}
+        return {"runtime": run, "step_jacobian": self._step_jacobian.snapshot(),
+                "values": self._values, "setup": self._setup}
 
     def restore(self, snapshot: dict[str, Any]) -> None:
-        """Restore a snapshot, copying it again so it can be restored any number of times."""
+        """Restore a snapshot, copying it again so it can be restored any number of times.
+        The outputs are those read before the snapshot (not recomputed by another path)."""
         saved = snapshot["runtime"]
         self._run = saved.copy() if self._share else copy.deepcopy(saved)
         self._invalidate()
+        self._values = snapshot.get("values")
+        self._setup = snapshot.get("setup")
         self._step_jacobian.restore(snapshot.get("step_jacobian"))
 
     # ------------------------------------------------------------------ step Jacobian
@@ -660,7 +792,7 @@ class VehicleFmuCore:
                     f"{c}.force", "output", "continuous", "N",
                     f"Wheel-rail contact force of wheel {i + 1}, positive in compression",
                 ),
-                lambda i=i: float(self._current_outputs().contact_force[i]),
+                lambda i=i: self._value_list()[2 * self._ndof + i],
                 None,
             )
             add(
@@ -668,7 +800,7 @@ class VehicleFmuCore:
                     f"{c}.compression", "output", "continuous", "m",
                     f"Hertz compression wheel z - rail z of wheel {i + 1} (negative: no contact)",
                 ),
-                lambda i=i: float(self._current_outputs().compression[i]),
+                lambda i=i: self._value_list()[2 * self._ndof + n + i],
                 None,
             )
         for which, (quantity, unit) in enumerate((("rail_z", "N/m"), ("rail_vz", "N.s/m"))):
@@ -682,8 +814,7 @@ class VehicleFmuCore:
                             "the last step (end-of-step values, the state at its start "
                             "fixed; fmus/vehicle/jacobian.py); 0 before the first step",
                         ),
-                        lambda which=which, i=i, j=j: float(
-                            self._step_jacobian.matrices()[which][i, j]),
+                        lambda k=(which * n + i) * n + j: self._step_jacobian.values()[k],
                         None,
                     )
         wheel_dofs = [int(dof) for dof in self.model().wheel_index]

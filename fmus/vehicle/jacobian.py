@@ -117,8 +117,9 @@ class StepJacobianRecord:
 
     def __init__(self, n: int) -> None:
         self._n = n
-        self._step: tuple | None = None
+        self._step: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
         self._matrices: tuple[np.ndarray, np.ndarray] | None = None
+        self._values: list[float] | None = None
 
     def record(self, model: VehicleModel, state: VehicleState, rail: RailMotion,
                step_size: float, wheel_profile: Callable[[float], np.ndarray] | None) -> None:
@@ -127,19 +128,26 @@ class StepJacobianRecord:
                              np.array(state.velocities, dtype=float))
         rail = RailMotion(*(np.array(getattr(rail, name), dtype=float)
                             for name in ("start_z", "start_vz", "end_z", "end_vz")))
-        self._step = (model, state, rail, step_size, wheel_profile)
+        self.record_lazy(lambda: step_jacobian(model, state, rail, step_size, wheel_profile))
+
+    def record_lazy(self, compute: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:
+        """Record a step by the function that computes its matrices (called when first
+        asked for; it must only read data nobody changes afterwards)."""
+        self._step = compute
         self._matrices = None
+        self._values = None
 
     def snapshot(self) -> object:
         """For the FMU state: the recorded step (never modified, so shared)."""
-        return (self._step, self._matrices)
+        return (self._step, self._matrices, self._values)
 
     def restore(self, snapshot: object) -> None:
         if snapshot is None:  # a snapshot from before the record existed
-            self._step, self._matrices = None, None
+            self._step, self._matrices, self._values = None, None, None
             return
-        self._step, self._matrices = cast(
-            "tuple[tuple | None, tuple[np.ndarray, np.ndarray] | None]", snapshot)
+        self._step, self._matrices, self._values = cast(
+            "tuple[Callable[[], tuple[np.ndarray, np.ndarray]] | None, "
+            "tuple[np.ndarray, np.ndarray] | None, list[float] | None]", snapshot)
 
     def matrices(self) -> tuple[np.ndarray, np.ndarray]:
         """(d F / d rail_z, d F / d rail_vz) of the last step (zeros before the first)."""
@@ -147,5 +155,13 @@ class StepJacobianRecord:
             if self._step is None:
                 zeros = np.zeros((self._n, self._n))
                 return zeros, zeros
-            self._matrices = step_jacobian(*self._step)
+            self._matrices = self._step()
         return self._matrices
+
+    def values(self) -> list[float]:
+        """The two matrices as one list of Python floats, row by row, d/d rail_z first (the
+        getters' cache)."""
+        if self._values is None:
+            d_z, d_vz = self.matrices()
+            self._values = [*np.ravel(d_z).tolist(), *np.ravel(d_vz).tolist()]
+        return self._values

@@ -41,3 +41,32 @@ def compiled_rk4() -> Callable | None:
                 kernel = None
         _KERNEL.append(kernel)
     return _KERNEL[0]
+
+
+_WHOLE_STEP: list[tuple[Callable, Callable] | None] = []
+
+
+def compiled_vehicle_kernels() -> tuple[Callable, Callable] | None:
+    """(``kernels_numba.vehicle_step``, ``kernels_numba.vehicle_step_tangent``): the whole
+    step of :class:`railcosim_fmus.vehicle.stepper.StepPlan` and its tangent-linear, or None
+    (numba missing, ``RAILCOSIM_NUMBA=0`` or a numba that cannot compile them: the plan then
+    runs its Python fallback). Loaded (or compiled) on the first call, for the plan's
+    argument types (contiguous writable float arrays, int64 wheel indices, a 2-D drop table,
+    a read-only state)."""
+    if not _WHOLE_STEP:
+        module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "vehicle")
+        kernels = None if module is None else (module.vehicle_step,
+                                               module.vehicle_step_tangent)
+        if kernels is not None:
+            try:
+                vector, state = np.zeros(1), np.zeros(2)
+                state.flags.writeable = False  # the FMU core's states are read-only
+                mass, matrix = np.ones(2), np.zeros((2, 2))
+                for kernel in kernels:
+                    kernel(mass, matrix, matrix, np.zeros(2), np.arange(1, 2, dtype=np.int64),
+                           np.ones(1), vector, vector, vector, vector, np.zeros((0, 0)),
+                           state, state, 1, 1e-4)
+            except Exception:  # noqa: BLE001 - a numba that cannot compile here: Python
+                kernels = None
+        _WHOLE_STEP.append(kernels)
+    return _WHOLE_STEP[0]

@@ -350,6 +350,33 @@ def step(
 ) -> tuple[VehicleState, VehicleOutputs]:
     """Advance ``state`` by ``step_size`` (s) with the rail moving as ``rail``.
 
+    With ``use_compiled`` (the default) and the Hertz law, the step is one call of the
+    model's :class:`~railcosim_fmus.vehicle.stepper.StepPlan` (the numba kernel, or its
+    pure-Python fallback without numba): the FMU core's step, bit for bit. Otherwise, and
+    for whatever the plan cannot complete, :func:`reference_step` (numpy), whose arguments,
+    result and errors these are; the two agree to round-off (tests/test_speed_vehicle.py).
+    """
+    if use_compiled:
+        from .stepper import whole_step  # here: the stepper module imports this one
+
+        done = whole_step(model, state, rail, step_size, wheel_profile)
+        if done is not None:
+            return done
+    return reference_step(model, state, rail, step_size, wheel_profile, use_compiled)
+
+
+def reference_step(
+    model: VehicleModel,
+    state: VehicleState,
+    rail: RailMotion,
+    step_size: float,
+    wheel_profile: Callable[[float], np.ndarray] | None = None,
+    use_compiled: bool = True,
+) -> tuple[VehicleState, VehicleOutputs]:
+    """Advance ``state`` by ``step_size`` (s) with the rail moving as ``rail``: the numpy
+    reference (with ``use_compiled``, round wheels and the Hertz law, its RK4 substeps run
+    the numba kernel of ``kernels.compiled_rk4``; the outputs are numpy's).
+
     Args:
         model: assembled model.
         state: state at the start of the step.
