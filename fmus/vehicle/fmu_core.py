@@ -66,7 +66,6 @@ from .model import (
     evaluate,
     reference_step,
     static_equilibrium,
-    step,
 )
 from .parameters import VehicleParameters, x2000_parameters
 from .stepper import StepPlan, plan_for, stage_fractions
@@ -556,8 +555,13 @@ class VehicleFmuCore:
             )
         setup = self._setup or self._prepare_steps()
         plan = setup.plan
-        if plan is None or run.rail_from_first_step or not self.whole_step:
+        if plan is None or not self.whole_step:
             return self._reference_step(current_time, step_size)
+        if run.rail_from_first_step:
+            first = self._first_step_runtime(run, current_time)
+            if isinstance(first, str):
+                return first
+            run = first  # kept only if the step completes (a discard changes nothing)
         try:
             substeps = plan.substeps(step_size)
         except VehicleStepError as error:
@@ -576,6 +580,7 @@ class VehicleFmuCore:
         jacobian = (plan, state, start_z, start_vz, end_z, end_vz, step_size, substeps, drops,
                     current_time)
         self._step_jacobian.record_lazy(lambda: self._jacobian_of(*jacobian))
+        self._run = run
         run.state = VehicleState(positions, velocities)  # read-only arrays (plan.step)
         run.time = current_time + step_size
         run.rail_now_z, run.rail_now_vz = end_z, end_vz
@@ -614,6 +619,24 @@ class VehicleFmuCore:
                                      self._step_profile(current_time, step_size))
         return matrices
 
+    def _first_step_runtime(self, run: _Runtime, current_time: float) -> _Runtime | str:
+        """The runtime to take the first step from when no rail input came before
+        fmi2ExitInitializationMode (a host that knows nothing of the initialisation sweeps):
+        the statics on the first rail inputs, held over the first step, instead of dropping
+        the wheels onto them; a copy (kept only if the step completes), or the reason."""
+        if not (np.all(np.isfinite(run.rail_z)) and np.all(np.isfinite(run.rail_vz))):
+            return f"step from t = {current_time!r} s not completed: rail inputs not finite"
+        first = run.copy()
+        first.rail_now_z = run.rail_z.copy()
+        first.rail_now_vz = np.zeros_like(run.rail_vz)
+        first.rail_vz = np.zeros_like(run.rail_vz)
+        try:
+            first.state = _frozen_state(self._static_on(first.rail_now_z, current_time))
+        except ValueError as error:
+            return f"step from t = {current_time!r} s not completed: {error}"
+        first.rail_from_first_step = False
+        return first
+
     def _reference_step(self, current_time: float, step_size: float) -> str | None:
         """The previous path of :meth:`do_step` (its checks done): ``model.step`` on a
         ``RailMotion`` with the numpy reference or the RK4 kernel of ``kernels.compiled_rk4``,
@@ -622,29 +645,16 @@ class VehicleFmuCore:
         run = self._run
         assert run.state is not None
         if run.rail_from_first_step:
-            # No rail input came before fmi2ExitInitializationMode (a host that knows nothing
-            # of the initialisation sweeps): start from the statics on the first rail inputs,
-            # held over the first step, instead of dropping the wheels onto them.
-            if not (np.all(np.isfinite(run.rail_z)) and np.all(np.isfinite(run.rail_vz))):
-                return f"step from t = {current_time!r} s not completed: rail inputs not finite"
-            first = run.copy()
-            first.rail_now_z = run.rail_z.copy()
-            first.rail_now_vz = np.zeros_like(run.rail_vz)
-            first.rail_vz = np.zeros_like(run.rail_vz)
-            try:
-                first.state = self._static_on(first.rail_now_z, current_time)
-            except ValueError as error:
-                return f"step from t = {current_time!r} s not completed: {error}"
-            first.rail_from_first_step = False
+            first = self._first_step_runtime(run, current_time)
+            if isinstance(first, str):
+                return first
             run = first  # kept only if the step completes (a discard changes nothing)
         assert run.state is not None  # as asserted above (the first-step branch rebinds run)
         try:
             rail = RailMotion(run.rail_now_z, run.rail_now_vz, run.rail_z, run.rail_vz)
-            # the whole-step path (model.step) unless the previous path is asked for
-            stepper = step if self.whole_step else reference_step
-            new_state, outputs = stepper(self.model(), run.state, rail, step_size,
-                                         self._step_profile(current_time, step_size),
-                                         use_compiled=self._compiled)
+            new_state, outputs = reference_step(self.model(), run.state, rail, step_size,
+                                                self._step_profile(current_time, step_size),
+                                                use_compiled=self._compiled)
         except VehicleStepError as error:
             return f"step from t = {current_time!r} s over {step_size!r} s not completed: {error}"
         self._step_jacobian.record(self.model(), run.state, rail, step_size,
@@ -674,6 +684,8 @@ class VehicleFmuCore:
         """Independent copy of the complete mutable state (for fmi2GetFMUstate), with the
         output floats and the step setup of that state (both never modified, so shared)."""
         run = self._run.copy() if self._share else copy.deepcopy(self._run)
+        if self._values is None and self._outputs is not None:
+            self._value_list()  # the outputs of a reference step, as the restore will read
         return {"runtime": run, "step_jacobian": self._step_jacobian.snapshot(),
                 "values": self._values, "setup": self._setup}
 
