@@ -269,11 +269,15 @@ class _Runtime:
     def copy(self) -> _Runtime:
         """Independent copy for a snapshot: the dictionaries and the input arrays (changed in
         place by the setters) are copied; ``state`` is shared, since its arrays are read-only
-        (:func:`_frozen_state`). Several times cheaper than ``copy.deepcopy``."""
-        return replace(self, parameter_values=dict(self.parameter_values),
-                       rail_z=self.rail_z.copy(), rail_vz=self.rail_vz.copy(),
-                       rail_now_z=self.rail_now_z.copy(), rail_now_vz=self.rail_now_vz.copy(),
-                       wheel_values=dict(self.wheel_values))
+        (:func:`_frozen_state`). Field by field, not ``dataclasses.replace`` (a few times
+        cheaper again: the master takes a snapshot every step and restores it every pass)."""
+        new = object.__new__(_Runtime)
+        new.__dict__.update(self.__dict__)
+        new.parameter_values = dict(self.parameter_values)
+        new.wheel_values = dict(self.wheel_values)
+        new.rail_z, new.rail_vz = self.rail_z.copy(), self.rail_vz.copy()
+        new.rail_now_z, new.rail_now_vz = self.rail_now_z.copy(), self.rail_now_vz.copy()
+        return new
 
 
 def _frozen_state(state: VehicleState) -> VehicleState:

@@ -90,7 +90,7 @@ def rk4_hertz(mass, stiffness, damping, constant_force, wheel_index, hertz_const
     return q, v
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q, v, rail, drops,
            stage, out):
     """q'' at one RK4 stage into ``out``: rail under the wheels ``rail``, tread drop row
@@ -116,7 +116,7 @@ def _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q, v, r
         out[r] = out[r] / mass[r]
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _stage_rails(z0, vz0, z1, vz1, step_size, substeps, rails):
     """Rail under each wheel at the 2 substeps + 1 stage times (start, middle, end of each
     substep; the last exactly ``z1``) of the cubic Hermite rail, into ``rails``."""
@@ -210,7 +210,7 @@ def vehicle_step(mass, stiffness, damping, constant_force, wheel_index, hertz, z
     return result
 
 
-@numba.njit(cache=True, nogil=True, inline="always")
+@numba.njit(cache=True, nogil=True)
 def _tangent_stage(mass, stiffness, damping, wheel_index, hertz, q, dq, dv, rail, drops, stage,
                    s, step_size, dout):
     """Sensitivity of q'' at one stage (tangent-linear of ``_stage``) into ``dout`` (ndof, 2n):

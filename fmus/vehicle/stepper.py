@@ -44,8 +44,8 @@ from .model import (
     substep_count,
 )
 
-__all__ = ["StepPlan", "StepResult", "plan_for", "python_step", "stage_fractions",
-           "whole_step"]
+__all__ = ["StepPlan", "StepResult", "kernel_arrays", "plan_for", "python_step",
+           "stage_fractions", "whole_step"]
 
 StepResult = tuple[np.ndarray, np.ndarray, list[float]]
 """(positions, velocities, values): the state at the end (read-only arrays) and every output
@@ -53,6 +53,13 @@ as Python floats, [q, q', contact force, compression, q''] (the kernel's layout)
 
 _NO_DROPS = np.zeros((0, 0))
 """The drop table of round wheels (no rows; writable, as the kernels were compiled for)."""
+
+
+def kernel_arrays(positions: np.ndarray, velocities: np.ndarray, *rail: np.ndarray
+                  ) -> list[np.ndarray]:
+    """The state (read-only) and rail arrays (writable, contiguous) as the kernels take
+    them, copied where they are not."""
+    return [_read_only(positions), _read_only(velocities), *(_writable(x) for x in rail)]
 
 
 def _read_only(array: np.ndarray) -> np.ndarray:
@@ -107,11 +114,11 @@ class StepPlan:
         self.constant_force = np.array(model.constant_force, dtype=float)
         self.wheel_index = np.array(model.wheel_index, dtype=np.int64)
         self.hertz = np.array(hertz, dtype=float)
-        # lists for the Python fallback: per row the non-zero (column, value) pairs
-        self.k_rows = [tuple((c, float(x)) for c, x in enumerate(row) if x != 0.0)
-                       for row in self.stiffness]
-        self.c_rows = [tuple((c, float(x)) for c, x in enumerate(row) if x != 0.0)
-                       for row in self.damping]
+        # lists for the Python fallback: per row (column, stiffness, damping) where either is
+        # not zero (the zero one adds an exact zero: the kernel's sums, bit for bit)
+        self.rows = [tuple((c, float(k), float(d)) for c, (k, d) in enumerate(zip(
+            k_row, d_row, strict=True)) if k != 0.0 or d != 0.0)
+            for k_row, d_row in zip(self.stiffness, self.damping, strict=True)]
         self.f_list = [float(x) for x in self.constant_force]
         self.m_list = [float(x) for x in self.mass]
         self.wheels = [(i, int(j), float(c)) for i, (j, c) in
@@ -145,16 +152,19 @@ class StepPlan:
              vz0: np.ndarray, z1: np.ndarray, vz1: np.ndarray, step_size: float,
              substeps: int, drops: np.ndarray | None) -> StepResult | None:
         """The step from (``positions``, ``velocities``) with the rail from (z0, vz0) to
-        (z1, vz1) (float arrays of n values) and the tread drops at the stage times
+        (z1, vz1) (n values each) and the tread drops at the stage times
         (:func:`stage_fractions`; an array (2 substeps + 1, n), or None for round wheels);
-        None if it cannot be completed here (module docstring)."""
+        None if it cannot be completed here (module docstring). The kernels are compiled for
+        the FMU core's arrays: a read-only state, writable contiguous float64 rail values
+        and drops (:func:`kernel_arrays` makes any arrays so)."""
         ndof, n = self.ndof, self.n
         if self._step_kernel is not None:
+            # no conversions here (they would cost as much as the kernel's arithmetic): other
+            # array types than the kernels were compiled for compile once more, no error
             result = self._step_kernel(
                 self.mass, self.stiffness, self.damping, self.constant_force, self.wheel_index,
-                self.hertz, _writable(z0), _writable(vz0), _writable(z1), _writable(vz1),
-                _NO_DROPS if drops is None else _writable(drops), _read_only(positions),
-                _read_only(velocities), substeps, step_size)
+                self.hertz, z0, vz0, z1, vz1, _NO_DROPS if drops is None else drops,
+                positions, velocities, substeps, step_size)
             values = result.tolist()
             if values[-1] != 0.0:
                 return None
@@ -186,9 +196,8 @@ class StepPlan:
             return None
         d_force = self._tangent_kernel(
             self.mass, self.stiffness, self.damping, self.constant_force, self.wheel_index,
-            self.hertz, _writable(z0), _writable(vz0), _writable(z1), _writable(vz1),
-            _NO_DROPS if drops is None else _writable(drops), _read_only(positions),
-            _read_only(velocities), substeps, step_size)
+            self.hertz, z0, vz0, z1, vz1, _NO_DROPS if drops is None else drops, positions,
+            velocities, substeps, step_size)
         return d_force[:, :self.n], d_force[:, self.n:]
 
 
@@ -203,16 +212,13 @@ def _accelerations(plan: StepPlan, q: list[float], v: list[float], rail: list[fl
                    drop: list[float] | None) -> list[float]:
     """q'' at one stage (the kernel's ``_stage`` in Python)."""
     out = []
-    f = plan.f_list
-    c_rows = plan.c_rows
-    for r, k_row in enumerate(plan.k_rows):
+    for force, row in zip(plan.f_list, plan.rows, strict=True):
         acc = 0.0
-        for c, x in k_row:
-            acc += x * q[c]
         dmp = 0.0
-        for c, x in c_rows[r]:
-            dmp += x * v[c]
-        out.append(f[r] - acc - dmp)
+        for c, k, d in row:
+            acc += k * q[c]
+            dmp += d * v[c]
+        out.append(force - acc - dmp)
     for i, j, hertz in plan.wheels:
         compression = q[j] - rail[i]
         if drop is not None:
@@ -307,9 +313,9 @@ def whole_step(model: VehicleModel, state: VehicleState, rail: RailMotion, step_
     if plan is None:
         return None
     n, ndof = plan.n, plan.ndof
-    z0, vz0, z1, vz1 = ends = [np.asarray(x, dtype=float) for x in (
-        rail.start_z, rail.start_vz, rail.end_z, rail.end_vz)]
-    if any(x.shape != (n,) for x in ends) or state.positions.shape != (ndof,):
+    q0, v0, z0, vz0, z1, vz1 = arrays = kernel_arrays(
+        state.positions, state.velocities, rail.start_z, rail.start_vz, rail.end_z, rail.end_vz)
+    if any(x.shape != (n,) for x in arrays[2:]) or q0.shape != (ndof,) or v0.shape != (ndof,):
         return None
     try:
         substeps = plan.substeps(step_size)
@@ -317,8 +323,7 @@ def whole_step(model: VehicleModel, state: VehicleState, rail: RailMotion, step_
         return None
     drops = None if wheel_profile is None else np.array(
         [wheel_profile(fraction) for fraction in stage_fractions(substeps)], dtype=float)
-    result = plan.step(state.positions, state.velocities, z0, vz0, z1, vz1, step_size,
-                       substeps, drops)
+    result = plan.step(q0, v0, z0, vz0, z1, vz1, step_size, substeps, drops)
     if result is None:
         return None
     q, v, values = result
