@@ -299,9 +299,11 @@ class _StepSetup:
 
     plan: StepPlan | None
     """The model's whole-step plan (railcosim_fmus.vehicle.stepper), None for a contact law
-    it does not cover (then the reference ``model.step``)."""
+    it does not cover (then ``model.reference_step``)."""
     defects: WheelDefects | None
     """The wheel defects if any is active, else None (round wheels: no drop work at all)."""
+    key: tuple[Any, ...]
+    """The parameter values it was prepared for (``VehicleFmuCore._parameter_key``)."""
 
 
 class VehicleFmuCore:
@@ -310,9 +312,9 @@ class VehicleFmuCore:
 
     A step runs in one call of a :class:`~railcosim_fmus.vehicle.stepper.StepPlan` (the numba
     kernel, or its pure-Python fallback) and the getters read Python floats cached per step;
-    ``whole_step = False`` runs the previous path instead (``model.step`` on a
-    ``RailMotion``, outputs from ``evaluate``), kept as the reference of the tests and the
-    benchmarks."""
+    ``whole_step = False`` runs the previous path instead (``model.reference_step`` on a
+    ``RailMotion``, outputs from ``evaluate``, the Jacobian from ``jacobian.step_jacobian``),
+    kept as the reference of the tests and the benchmarks."""
 
     def __init__(self, wheelset_count: int = 2, variant: VehicleVariant | None = None) -> None:
         variant = variant or BogieVariant(wheelset_count)
@@ -343,8 +345,8 @@ class VehicleFmuCore:
         self._setup: _StepSetup | None = None
         """Prepared for the current parameters (None: to prepare; reset by every setter)."""
         self.whole_step = True
-        self._ndof_cache: int | None = None
         """Step with the whole-step plan (False: the previous path, for comparisons)."""
+        self._ndof_cache: int | None = None
         self._static_state: VehicleState | None = None
         self._init_failure: str | None = None
         self._share = _reuse_default()
@@ -380,8 +382,7 @@ class VehicleFmuCore:
 
         With a wheel defect the internal substep is also bounded by the defect's passage time
         (:meth:`WheelDefects.max_substep`), so a flat is resolved at any speed."""
-        key = (*self._run.parameter_values.values(), self._run.speed,
-               *self._run.wheel_values.values())
+        key = self._parameter_key()
         if self._model_cache is None or self._model_cache[0] != key:
             model = self._variant.build_model(self.parameters())
             defects = self.wheel_defects()
@@ -391,6 +392,11 @@ class VehicleFmuCore:
                     model = replace(model, max_substep=bound)
             self._model_cache = (key, model)
         return self._model_cache[1]
+
+    def _parameter_key(self) -> tuple[Any, ...]:
+        """Every value the model and the wheel defects depend on."""
+        return (*self._run.parameter_values.values(), self._run.speed,
+                *self._run.wheel_values.values())
 
     def _wheel_drop(self, time: float) -> np.ndarray | None:
         """Profile drop of the treads (m) at ``time`` (s), None for round wheels."""
@@ -598,7 +604,7 @@ class VehicleFmuCore:
         model = self.model()
         defects = self.wheel_defects()
         self._setup = _StepSetup(plan_for(model, compiled=self._compiled),
-                                 defects if defects.active else None)
+                                 defects if defects.active else None, self._parameter_key())
         return self._setup
 
     def _stage_drops(self, defects: WheelDefects, current_time: float, step_size: float,
@@ -642,10 +648,10 @@ class VehicleFmuCore:
         return first
 
     def _reference_step(self, current_time: float, step_size: float) -> str | None:
-        """The previous path of :meth:`do_step` (its checks done): ``model.step`` on a
-        ``RailMotion`` with the numpy reference or the RK4 kernel of ``kernels.compiled_rk4``,
-        the Jacobian from railcosim_fmus.vehicle.jacobian; also the path of the first step
-        of a host that set no rail input in initialisation, and of laws without a plan."""
+        """The previous path of :meth:`do_step` (its checks done): ``model.reference_step``
+        on a ``RailMotion`` (numpy, or the RK4 kernel of ``kernels.compiled_rk4``), the
+        Jacobian from railcosim_fmus.vehicle.jacobian; also the path of contact laws without
+        a plan and of steps the plan cannot complete (which give their reason here)."""
         run = self._run
         assert run.state is not None
         if run.rail_from_first_step:
@@ -700,7 +706,11 @@ class VehicleFmuCore:
         self._run = saved.copy() if self._share else copy.deepcopy(saved)
         self._invalidate()
         self._values = snapshot.get("values")
-        self._setup = snapshot.get("setup")
+        setup = snapshot.get("setup")
+        if setup is None and self._setup is not None and \
+                self._setup.key == self._parameter_key():
+            setup = self._setup  # a snapshot from before the first step, same parameters
+        self._setup = setup
         self._step_jacobian.restore(snapshot.get("step_jacobian"))
 
     # ------------------------------------------------------------------ step Jacobian
