@@ -90,6 +90,11 @@ def rk4_hertz(mass, stiffness, damping, constant_force, wheel_index, hertz_const
     return q, v
 
 
+# ------------------------------------------------------------------ whole step (StepPlan)
+# The model's arrays come first in every kernel below: mass, stiffness, damping,
+# constant_force, wheel_index (int64), hertz (one constant per wheel).
+
+
 @numba.njit(cache=True, nogil=True)
 def _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q, v, rail, drops,
            stage, out):
@@ -117,104 +122,11 @@ def _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q, v, r
 
 
 @numba.njit(cache=True, nogil=True)
-def _stage_rails(z0, vz0, z1, vz1, step_size, substeps, rails):
-    """Rail under each wheel at the 2 substeps + 1 stage times (start, middle, end of each
-    substep; the last exactly ``z1``) of the cubic Hermite rail, into ``rails``."""
-    n = z0.size
-    for i in range(n):
-        d0 = vz0[i] * step_size
-        d1 = vz1[i] * step_size
-        c2 = 3.0 * (z1[i] - z0[i]) - 2.0 * d0 - d1
-        c3 = 2.0 * (z0[i] - z1[i]) + d0 + d1
-        rails[0, i] = z0[i]
-        for k in range(substeps):
-            s = (k + 0.5) / substeps
-            rails[2 * k + 1, i] = z0[i] + s * (d0 + s * (c2 + s * c3))
-            if k + 1 == substeps:
-                rails[2 * k + 2, i] = z1[i]
-            else:
-                s = (k + 1) / substeps
-                rails[2 * k + 2, i] = z0[i] + s * (d0 + s * (c2 + s * c3))
-
-
-@numba.njit(cache=True, nogil=True)
-def vehicle_step(mass, stiffness, damping, constant_force, wheel_index, hertz, z0, vz0, z1,
-                 vz1, drops, q0, v0, substeps, step_size):
-    """One whole communication step: the RK4 substeps of ``rk4_hertz`` (per-wheel Hertz
-    constants, optional tread drops per stage) and the outputs at the end with the rail at
-    ``z1``. Returns [q, q', F, delta, q'', status]: status 0, or 1 (non-finite rail inputs,
-    nothing computed) or 2 (non-finite state at the end)."""
-    n = z0.size
-    ndof = q0.size
-    result = np.zeros(3 * ndof + 2 * n + 1)
-    for i in range(n):
-        if not (np.isfinite(z0[i]) and np.isfinite(vz0[i]) and np.isfinite(z1[i])
-                and np.isfinite(vz1[i])):
-            result[-1] = 1.0
-            return result
-    rails = np.empty((2 * substeps + 1, n))
-    _stage_rails(z0, vz0, z1, vz1, step_size, substeps, rails)
-    h = step_size / substeps
-    half = 0.5 * h
-    sixth = h / 6.0
-    q = q0.copy()
-    v = v0.copy()
-    a1 = np.empty(ndof)
-    a2 = np.empty(ndof)
-    a3 = np.empty(ndof)
-    a4 = np.empty(ndof)
-    q2 = np.empty(ndof)
-    v2 = np.empty(ndof)
-    q3 = np.empty(ndof)
-    v3 = np.empty(ndof)
-    q4 = np.empty(ndof)
-    v4 = np.empty(ndof)
-    for k in range(substeps):
-        _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q, v,
-               rails[2 * k], drops, 2 * k, a1)
-        for r in range(ndof):
-            q2[r] = q[r] + half * v[r]
-            v2[r] = v[r] + half * a1[r]
-        _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q2, v2,
-               rails[2 * k + 1], drops, 2 * k + 1, a2)
-        for r in range(ndof):
-            q3[r] = q[r] + half * v2[r]
-            v3[r] = v[r] + half * a2[r]
-        _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q3, v3,
-               rails[2 * k + 1], drops, 2 * k + 1, a3)
-        for r in range(ndof):
-            q4[r] = q[r] + h * v3[r]
-            v4[r] = v[r] + h * a3[r]
-        _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q4, v4,
-               rails[2 * k + 2], drops, 2 * k + 2, a4)
-        for r in range(ndof):
-            q[r] = q[r] + sixth * (v[r] + 2.0 * v2[r] + 2.0 * v3[r] + v4[r])
-            v[r] = v[r] + sixth * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])
-    for r in range(ndof):
-        if not (np.isfinite(q[r]) and np.isfinite(v[r])):
-            result[-1] = 2.0
-            return result
-        result[r] = q[r]
-        result[ndof + r] = v[r]
-    last = 2 * substeps
-    for i in range(n):
-        compression = q[wheel_index[i]] - z1[i]
-        if drops.shape[0] > 0:
-            compression = compression - drops[last, i]
-        result[2 * ndof + i] = hertz[i] * compression ** 1.5 if compression > 0.0 else 0.0
-        result[2 * ndof + n + i] = compression
-    _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q, v, z1, drops,
-           last, a1)
-    for r in range(ndof):
-        result[2 * ndof + 2 * n + r] = a1[r]
-    return result
-
-
-@numba.njit(cache=True, nogil=True)
 def _tangent_stage(mass, stiffness, damping, wheel_index, hertz, q, dq, dv, rail, drops, stage,
                    s, step_size, dout):
     """Sensitivity of q'' at one stage (tangent-linear of ``_stage``) into ``dout`` (ndof, 2n):
-    columns d/d z1_j, then d/d vz1_j of the end-of-step rail inputs."""
+    columns d/d z1_j, then d/d vz1_j of the end-of-step rail inputs, with the Hertz tangent at
+    the stage and d rail(s) / d z1 = 3 s^2 - 2 s^3, d rail(s) / d vz1 = H (s^3 - s^2)."""
     ndof = q.size
     n = wheel_index.size
     columns = 2 * n
@@ -249,89 +161,142 @@ def _tangent_stage(mass, stiffness, damping, wheel_index, hertz, q, dq, dv, rail
 
 
 @numba.njit(cache=True, nogil=True)
+def _stage_rails(z0, vz0, z1, vz1, step_size, substeps):
+    """Rail under each wheel at the 2 substeps + 1 stage times (start, middle, end of each
+    substep; the last exactly ``z1``) of the cubic Hermite rail, (2 substeps + 1, n)."""
+    n = z0.size
+    rails = np.empty((2 * substeps + 1, n))
+    for i in range(n):
+        d0 = vz0[i] * step_size
+        d1 = vz1[i] * step_size
+        c2 = 3.0 * (z1[i] - z0[i]) - 2.0 * d0 - d1
+        c3 = 2.0 * (z0[i] - z1[i]) + d0 + d1
+        rails[0, i] = z0[i]
+        for k in range(substeps):
+            s = (k + 0.5) / substeps
+            rails[2 * k + 1, i] = z0[i] + s * (d0 + s * (c2 + s * c3))
+            if k + 1 == substeps:
+                rails[2 * k + 2, i] = z1[i]
+            else:
+                s = (k + 1) / substeps
+                rails[2 * k + 2, i] = z0[i] + s * (d0 + s * (c2 + s * c3))
+    return rails
+
+
+@numba.njit(cache=True, nogil=True)
+def _rk4(mass, stiffness, damping, constant_force, wheel_index, hertz, rails, drops, q, v,
+         substeps, step_size, dq, dv):
+    """The RK4 substeps of ``rk4_hertz`` on ``q``, ``v`` in place (stage times and sums as
+    there), and, if ``dq`` has columns, the tangent-linear RK4 of the sensitivities ``dq``,
+    ``dv`` (ndof, 2n) in place alongside."""
+    ndof = q.size
+    columns = dq.shape[1]
+    h = step_size / substeps
+    sixth = h / 6.0
+    qs = np.empty((4, ndof))  # stage positions, velocities and accelerations
+    vs = np.empty((4, ndof))
+    accs = np.empty((4, ndof))
+    dqs = np.empty((4, ndof, columns))
+    dvs = np.empty((4, ndof, columns))
+    daccs = np.empty((4, ndof, columns))
+    for k in range(substeps):
+        for st in range(4):
+            row = 2 * k + (st + 1) // 2  # stage times: start, middle, middle, end
+            if st == 0:
+                factor = 0.0
+                s = k / substeps
+            elif st < 3:
+                factor = 0.5 * h
+                s = (k + 0.5) / substeps
+            else:
+                factor = h
+                s = 1.0 if k + 1 == substeps else (k + 1) / substeps
+            for r in range(ndof):
+                if st == 0:
+                    qs[0, r] = q[r]
+                    vs[0, r] = v[r]
+                else:
+                    qs[st, r] = q[r] + factor * vs[st - 1, r]
+                    vs[st, r] = v[r] + factor * accs[st - 1, r]
+                for col in range(columns):
+                    if st == 0:
+                        dqs[0, r, col] = dq[r, col]
+                        dvs[0, r, col] = dv[r, col]
+                    else:
+                        dqs[st, r, col] = dq[r, col] + factor * dvs[st - 1, r, col]
+                        dvs[st, r, col] = dv[r, col] + factor * daccs[st - 1, r, col]
+            _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, qs[st], vs[st],
+                   rails[row], drops, row, accs[st])
+            if columns:
+                _tangent_stage(mass, stiffness, damping, wheel_index, hertz, qs[st], dqs[st],
+                               dvs[st], rails[row], drops, row, s, step_size, daccs[st])
+        for r in range(ndof):
+            q[r] = q[r] + sixth * (vs[0, r] + 2.0 * vs[1, r] + 2.0 * vs[2, r] + vs[3, r])
+            v[r] = v[r] + sixth * (accs[0, r] + 2.0 * accs[1, r] + 2.0 * accs[2, r]
+                                   + accs[3, r])
+            for col in range(columns):
+                dq[r, col] = dq[r, col] + sixth * (
+                    dvs[0, r, col] + 2.0 * dvs[1, r, col] + 2.0 * dvs[2, r, col]
+                    + dvs[3, r, col])
+                dv[r, col] = dv[r, col] + sixth * (
+                    daccs[0, r, col] + 2.0 * daccs[1, r, col] + 2.0 * daccs[2, r, col]
+                    + daccs[3, r, col])
+
+
+@numba.njit(cache=True, nogil=True)
+def vehicle_step(mass, stiffness, damping, constant_force, wheel_index, hertz, z0, vz0, z1,
+                 vz1, drops, q0, v0, substeps, step_size):
+    """One whole communication step: the RK4 substeps of ``rk4_hertz`` (per-wheel Hertz
+    constants, optional tread drops per stage) and the outputs at the end with the rail at
+    ``z1``. Returns [q, q', F, delta, q'', status]: status 0, or 1 (non-finite rail inputs,
+    nothing computed) or 2 (non-finite state at the end)."""
+    n = z0.size
+    ndof = q0.size
+    result = np.zeros(3 * ndof + 2 * n + 1)
+    for i in range(n):
+        if not (np.isfinite(z0[i]) and np.isfinite(vz0[i]) and np.isfinite(z1[i])
+                and np.isfinite(vz1[i])):
+            result[-1] = 1.0
+            return result
+    rails = _stage_rails(z0, vz0, z1, vz1, step_size, substeps)
+    q = q0.copy()
+    v = v0.copy()
+    no_columns = np.empty((ndof, 0))
+    _rk4(mass, stiffness, damping, constant_force, wheel_index, hertz, rails, drops, q, v,
+         substeps, step_size, no_columns, no_columns)
+    for r in range(ndof):
+        if not (np.isfinite(q[r]) and np.isfinite(v[r])):
+            result[-1] = 2.0
+            return result
+        result[r] = q[r]
+        result[ndof + r] = v[r]
+    last = 2 * substeps
+    for i in range(n):
+        compression = q[wheel_index[i]] - z1[i]
+        if drops.shape[0] > 0:
+            compression = compression - drops[last, i]
+        result[2 * ndof + i] = hertz[i] * compression ** 1.5 if compression > 0.0 else 0.0
+        result[2 * ndof + n + i] = compression
+    _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q, v, z1, drops,
+           last, result[2 * ndof + 2 * n:3 * ndof + 2 * n])
+    return result
+
+
+@numba.njit(cache=True, nogil=True)
 def vehicle_step_tangent(mass, stiffness, damping, constant_force, wheel_index, hertz, z0, vz0,
                          z1, vz1, drops, q0, v0, substeps, step_size):
     """d F / d (z1, vz1) at the end of ``vehicle_step`` with the same arguments, (n, 2n): the
     tangent-linear RK4 along the step (railcosim_fmus.vehicle.jacobian.step_jacobian)."""
     n = z0.size
     ndof = q0.size
-    columns = 2 * n
-    rails = np.empty((2 * substeps + 1, n))
-    _stage_rails(z0, vz0, z1, vz1, step_size, substeps, rails)
-    h = step_size / substeps
-    half = 0.5 * h
-    sixth = h / 6.0
+    rails = _stage_rails(z0, vz0, z1, vz1, step_size, substeps)
     q = q0.copy()
     v = v0.copy()
-    dq = np.zeros((ndof, columns))
-    dv = np.zeros((ndof, columns))
-    a1 = np.empty(ndof)
-    a2 = np.empty(ndof)
-    a3 = np.empty(ndof)
-    a4 = np.empty(ndof)
-    q2 = np.empty(ndof)
-    v2 = np.empty(ndof)
-    q3 = np.empty(ndof)
-    v3 = np.empty(ndof)
-    q4 = np.empty(ndof)
-    v4 = np.empty(ndof)
-    da1 = np.empty((ndof, columns))
-    da2 = np.empty((ndof, columns))
-    da3 = np.empty((ndof, columns))
-    da4 = np.empty((ndof, columns))
-    dq2 = np.empty((ndof, columns))
-    dv2 = np.empty((ndof, columns))
-    dq3 = np.empty((ndof, columns))
-    dv3 = np.empty((ndof, columns))
-    dq4 = np.empty((ndof, columns))
-    dv4 = np.empty((ndof, columns))
-    for k in range(substeps):
-        s0 = k / substeps
-        sm = (k + 0.5) / substeps
-        s1 = 1.0 if k + 1 == substeps else (k + 1) / substeps
-        _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q, v,
-               rails[2 * k], drops, 2 * k, a1)
-        _tangent_stage(mass, stiffness, damping, wheel_index, hertz, q, dq, dv, rails[2 * k],
-                       drops, 2 * k, s0, step_size, da1)
-        for r in range(ndof):
-            q2[r] = q[r] + half * v[r]
-            v2[r] = v[r] + half * a1[r]
-            for col in range(columns):
-                dq2[r, col] = dq[r, col] + half * dv[r, col]
-                dv2[r, col] = dv[r, col] + half * da1[r, col]
-        _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q2, v2,
-               rails[2 * k + 1], drops, 2 * k + 1, a2)
-        _tangent_stage(mass, stiffness, damping, wheel_index, hertz, q2, dq2, dv2,
-                       rails[2 * k + 1], drops, 2 * k + 1, sm, step_size, da2)
-        for r in range(ndof):
-            q3[r] = q[r] + half * v2[r]
-            v3[r] = v[r] + half * a2[r]
-            for col in range(columns):
-                dq3[r, col] = dq[r, col] + half * dv2[r, col]
-                dv3[r, col] = dv[r, col] + half * da2[r, col]
-        _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q3, v3,
-               rails[2 * k + 1], drops, 2 * k + 1, a3)
-        _tangent_stage(mass, stiffness, damping, wheel_index, hertz, q3, dq3, dv3,
-                       rails[2 * k + 1], drops, 2 * k + 1, sm, step_size, da3)
-        for r in range(ndof):
-            q4[r] = q[r] + h * v3[r]
-            v4[r] = v[r] + h * a3[r]
-            for col in range(columns):
-                dq4[r, col] = dq[r, col] + h * dv3[r, col]
-                dv4[r, col] = dv[r, col] + h * da3[r, col]
-        _stage(mass, stiffness, damping, constant_force, wheel_index, hertz, q4, v4,
-               rails[2 * k + 2], drops, 2 * k + 2, a4)
-        _tangent_stage(mass, stiffness, damping, wheel_index, hertz, q4, dq4, dv4,
-                       rails[2 * k + 2], drops, 2 * k + 2, s1, step_size, da4)
-        for r in range(ndof):
-            q[r] = q[r] + sixth * (v[r] + 2.0 * v2[r] + 2.0 * v3[r] + v4[r])
-            v[r] = v[r] + sixth * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])
-            for col in range(columns):
-                dq[r, col] = dq[r, col] + sixth * (
-                    dv[r, col] + 2.0 * dv2[r, col] + 2.0 * dv3[r, col] + dv4[r, col])
-                dv[r, col] = dv[r, col] + sixth * (
-                    da1[r, col] + 2.0 * da2[r, col] + 2.0 * da3[r, col] + da4[r, col])
-    result = np.zeros((n, columns))
+    dq = np.zeros((ndof, 2 * n))
+    dv = np.zeros((ndof, 2 * n))
+    _rk4(mass, stiffness, damping, constant_force, wheel_index, hertz, rails, drops, q, v,
+         substeps, step_size, dq, dv)
+    result = np.zeros((n, 2 * n))
     last = 2 * substeps
     for i in range(n):
         j = wheel_index[i]
@@ -339,7 +304,6 @@ def vehicle_step_tangent(mass, stiffness, damping, constant_force, wheel_index, 
         if drops.shape[0] > 0:
             compression = compression - drops[last, i]
         tangent = 1.5 * hertz[i] * np.sqrt(compression) if compression > 0.0 else 0.0
-        for col in range(columns):
-            sensitivity = dq[j, col] - (1.0 if col == i else 0.0)
-            result[i, col] = tangent * sensitivity
+        for col in range(2 * n):
+            result[i, col] = tangent * (dq[j, col] - (1.0 if col == i else 0.0))
     return result
