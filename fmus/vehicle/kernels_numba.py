@@ -1,94 +1,15 @@
-"""numba kernel of the vehicle's RK4 step (standalone: numpy and numba only).
+"""numba kernels of the vehicle's RK4 step (standalone: numpy and numba only).
 
-Loaded through :func:`railcosim_fmus.common.jit.load_kernels`; the numpy loop of
-:func:`railcosim_fmus.vehicle.model.step` is the reference it is tested against.
+Loaded through :func:`railcosim_fmus.common.jit.load_kernels`. ``vehicle_step`` and
+``vehicle_step_tangent`` are the whole step of :class:`railcosim_fmus.vehicle.stepper.StepPlan`
+(its pure-Python fallback is their reference, bit for bit); ``rk4_hertz`` the RK4 substeps
+alone, as :func:`railcosim_fmus.vehicle.model.reference_step` runs them. The numpy loop of
+``reference_step`` is the reference of all of them (round-off: the matrix products sum in
+another order).
 """
 
 import numba
 import numpy as np
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _accelerations(mass, stiffness, damping, constant_force, wheel_index, hertz_constant, q, v,
-                   rail, out):
-    ndof = q.size
-    for r in range(ndof):
-        acc = 0.0
-        for c in range(ndof):
-            acc += stiffness[r, c] * q[c]
-        dmp = 0.0
-        for c in range(ndof):
-            dmp += damping[r, c] * v[c]
-        out[r] = constant_force[r] - acc - dmp
-    for i in range(wheel_index.size):
-        j = wheel_index[i]
-        compression = q[j] - rail[i]
-        if compression > 0.0:
-            out[j] -= hertz_constant * compression ** 1.5
-    for r in range(ndof):
-        out[r] = out[r] / mass[r]
-
-
-@numba.njit(cache=True, nogil=True)
-def rk4_hertz(mass, stiffness, damping, constant_force, wheel_index, hertz_constant, c0, c1,
-              c2, c3, end_z, q0, v0, substeps, step_size):
-    """Fixed-substep classical RK4 of M q'' = f - K q - C q' - H^T F(H q - rail(t)) with the
-    Hertz law and the rail on the cubic c0 + c1 s + c2 s^2 + c3 s^3 (s = fraction of the
-    step), ending exactly at ``end_z``. Returns (q, q') at the end."""
-    n = c0.size
-    ndof = q0.size
-    h = step_size / substeps
-    q = q0.copy()
-    v = v0.copy()
-    a1 = np.empty(ndof)
-    a2 = np.empty(ndof)
-    a3 = np.empty(ndof)
-    a4 = np.empty(ndof)
-    q2 = np.empty(ndof)
-    v2 = np.empty(ndof)
-    q3 = np.empty(ndof)
-    v3 = np.empty(ndof)
-    q4 = np.empty(ndof)
-    v4 = np.empty(ndof)
-    rail_start = np.empty(n)
-    rail_mid = np.empty(n)
-    rail_end = np.empty(n)
-    for i in range(n):
-        rail_end[i] = c0[i]
-    half = 0.5 * h
-    sixth = h / 6.0
-    for k in range(substeps):
-        s_mid = (k + 0.5) / substeps
-        s_end = (k + 1) / substeps
-        for i in range(n):
-            rail_start[i] = rail_end[i]
-            rail_mid[i] = c0[i] + s_mid * (c1[i] + s_mid * (c2[i] + s_mid * c3[i]))
-            if k + 1 == substeps:
-                rail_end[i] = end_z[i]
-            else:
-                rail_end[i] = c0[i] + s_end * (c1[i] + s_end * (c2[i] + s_end * c3[i]))
-        _accelerations(mass, stiffness, damping, constant_force, wheel_index, hertz_constant,
-                       q, v, rail_start, a1)
-        for r in range(ndof):
-            q2[r] = q[r] + half * v[r]
-            v2[r] = v[r] + half * a1[r]
-        _accelerations(mass, stiffness, damping, constant_force, wheel_index, hertz_constant,
-                       q2, v2, rail_mid, a2)
-        for r in range(ndof):
-            q3[r] = q[r] + half * v2[r]
-            v3[r] = v[r] + half * a2[r]
-        _accelerations(mass, stiffness, damping, constant_force, wheel_index, hertz_constant,
-                       q3, v3, rail_mid, a3)
-        for r in range(ndof):
-            q4[r] = q[r] + h * v3[r]
-            v4[r] = v[r] + h * a3[r]
-        _accelerations(mass, stiffness, damping, constant_force, wheel_index, hertz_constant,
-                       q4, v4, rail_end, a4)
-        for r in range(ndof):
-            q[r] = q[r] + sixth * (v[r] + 2.0 * v2[r] + 2.0 * v3[r] + v4[r])
-            v[r] = v[r] + sixth * (a1[r] + 2.0 * a2[r] + 2.0 * a3[r] + a4[r])
-    return q, v
-
 
 # ------------------------------------------------------------------ whole step (StepPlan)
 # The model's arrays come first in every kernel below: mass, stiffness, damping,
@@ -307,3 +228,30 @@ def vehicle_step_tangent(mass, stiffness, damping, constant_force, wheel_index, 
         for col in range(2 * n):
             result[i, col] = tangent * (dq[j, col] - (1.0 if col == i else 0.0))
     return result
+
+
+@numba.njit(cache=True, nogil=True)
+def rk4_hertz(mass, stiffness, damping, constant_force, wheel_index, hertz_constant, c0, c1,
+              c2, c3, end_z, q0, v0, substeps, step_size):
+    """Fixed-substep classical RK4 of M q'' = f - K q - C q' - H^T F(H q - rail(t)) with the
+    Hertz law and the rail on the cubic c0 + c1 s + c2 s^2 + c3 s^3 (s = fraction of the
+    step), ending exactly at ``end_z``. Returns (q, q') at the end (the substeps of
+    ``vehicle_step``, one constant for all wheels)."""
+    n = c0.size
+    rails = np.empty((2 * substeps + 1, n))
+    for i in range(n):
+        rails[0, i] = c0[i]
+        for k in range(substeps):
+            s = (k + 0.5) / substeps
+            rails[2 * k + 1, i] = c0[i] + s * (c1[i] + s * (c2[i] + s * c3[i]))
+            if k + 1 == substeps:
+                rails[2 * k + 2, i] = end_z[i]
+            else:
+                s = (k + 1) / substeps
+                rails[2 * k + 2, i] = c0[i] + s * (c1[i] + s * (c2[i] + s * c3[i]))
+    q = q0.copy()
+    v = v0.copy()
+    no_columns = np.empty((q.size, 0))
+    _rk4(mass, stiffness, damping, constant_force, wheel_index, np.full(n, hertz_constant),
+         rails, np.empty((0, n)), q, v, substeps, step_size, no_columns, no_columns)
+    return q, v
