@@ -181,3 +181,29 @@ def test_restored_outputs_are_those_read_before_the_snapshot():
     for _ in range(2):
         core.restore(saved)
         assert [getter() for getter in getters] == before
+
+
+def test_without_numba_the_plan_runs_its_python_fallback(monkeypatch):
+    # RAILCOSIM_NUMBA=0 (or no numba): no kernels, the core steps with the pure-Python plan,
+    # and gives the numbers of a core whose plan skips the kernels by itself
+    from railcosim_fmus.common import jit
+    from railcosim_fmus.vehicle import kernels
+
+    monkeypatch.setenv("RAILCOSIM_NUMBA", "0")
+    monkeypatch.setattr(jit, "_LOADED", {})
+    monkeypatch.setattr(kernels, "_WHOLE_STEP", [])
+    assert compiled_vehicle_kernels() is None
+    plan = plan_for(build_model(x2000_parameters(2)))
+    assert plan is not None and not plan.compiled
+    assert plan.tangent(*([np.zeros(2)] * 6), H, 2, None) is None  # numpy Jacobian then
+    cores = [VehicleFmuCore(2), _core("bogie", True, False, {})]
+    cores[0].setup_experiment(0.0)
+    cores[0]._set_rail_z(0, 0.0)
+    assert cores[0].exit_initialisation() is None
+    for core in cores:
+        core._set_rail_z(0, 2e-6)
+        assert core.do_step(0.0, H) is None
+        assert core._setup is not None and core._setup.plan is not None
+        assert not core._setup.plan.compiled
+    assert cores[0]._value_list() == cores[1]._value_list()
+    assert cores[0]._step_jacobian.values() == cores[1]._step_jacobian.values()
