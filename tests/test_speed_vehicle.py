@@ -21,7 +21,7 @@ from railcosim_fmus.vehicle.fmu_core import VehicleFmuCore
 from railcosim_fmus.vehicle.kernels import compiled_vehicle_kernels
 from railcosim_fmus.vehicle.model import RailMotion, build_model, static_equilibrium, step
 from railcosim_fmus.vehicle.parameters import x2000_parameters
-from railcosim_fmus.vehicle.stepper import plan_for, stage_fractions
+from railcosim_fmus.vehicle.stepper import kernel_arrays, plan_for, stage_fractions
 
 H = 1e-4
 STEPS = 90
@@ -207,3 +207,41 @@ def test_without_numba_the_plan_runs_its_python_fallback(monkeypatch):
         assert not core._setup.plan.compiled
     assert cores[0]._value_list() == cores[1]._value_list()
     assert cores[0]._step_jacobian.values() == cores[1]._step_jacobian.values()
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_train_plan_steps_each_car_as_its_own_plan_bit_for_bit(compiled):
+    # a power car and a trailer (different Hertz constants, per wheel in the plan): the
+    # block-diagonal train adds exact zeros for the other cars, so each car's part equals
+    # its own step to the last bit, and the numpy reference to round-off
+    if compiled:
+        pytest.importorskip("numba")
+    from railcosim_fmus.vehicle.car import build_car_model, x2000_car_parameters
+    from railcosim_fmus.vehicle.train import compose_train, static_state
+
+    cars = [build_car_model(x2000_car_parameters(kind)) for kind in ("power", "trailer")]
+    train = compose_train(cars, (0.0, -30.0))
+    plan = plan_for(train, compiled=compiled)
+    assert plan is not None and plan.compiled == compiled
+    assert plan.hertz.tolist() == [cars[0].contact_law.hertz_constant] * 4 + [
+        cars[1].contact_law.hertz_constant] * 4
+    start = static_state(train, np.zeros(8))
+    z1 = 1e-5 * np.sin(np.arange(8.0))
+    vz1 = 0.05 * np.cos(np.arange(8.0))
+    zeros = np.zeros(8)
+    substeps = plan.substeps(H)
+    got = plan.step(*kernel_arrays(start.positions, start.velocities, zeros, zeros, z1, vz1),
+                    H, substeps, None)
+    assert got is not None
+    for k, car in enumerate(cars):
+        alone = plan_for(car, compiled=compiled)
+        assert alone is not None and alone.substeps(H) == substeps
+        dofs, wheels = slice(10 * k, 10 * k + 10), slice(4 * k, 4 * k + 4)
+        own = alone.step(*kernel_arrays(start.positions[dofs], start.velocities[dofs],
+                                        zeros[wheels], zeros[wheels], z1[wheels], vz1[wheels]),
+                         H, substeps, None)
+        assert own is not None
+        assert np.array_equal(got[0][dofs], own[0]) and np.array_equal(got[1][dofs], own[1])
+    reference, _ = step(train, start, RailMotion(zeros, zeros, z1, vz1), H, use_compiled=False)
+    scale = np.max(np.abs(reference.positions))  # measured 1e-16 of it
+    assert np.max(np.abs(got[0] - reference.positions)) <= 1e-14 * scale

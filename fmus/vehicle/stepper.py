@@ -1,6 +1,6 @@
 """One call per communication step of the vehicle FMU core (issue 15, speed).
 
-:func:`railcosim_fmus.vehicle.model.step` is the reference: numpy arrays, a
+:func:`railcosim_fmus.vehicle.model.reference_step` is the reference: numpy arrays, a
 :class:`~railcosim_fmus.vehicle.model.RailMotion`, the contact law's methods, the outputs
 from :func:`~railcosim_fmus.vehicle.model.evaluate`; about 200 numpy calls per step of the
 paper case, which cost far more than the arithmetic of a 4-dof model. A :class:`StepPlan`,
@@ -8,15 +8,16 @@ built once per model, holds the model as contiguous arrays (for the numba kernel
 ``kernels_numba.vehicle_step`` and ``vehicle_step_tangent``) and as Python lists of the
 non-zero matrix entries (for the pure-Python fallback), and runs a whole step, outputs at
 the end included, in one call: the compiled kernel if numba is there (and
-``RAILCOSIM_NUMBA`` is not 0), else :func:`python_step`.
+``RAILCOSIM_NUMBA`` is not 0), else :func:`python_step`. ``model.step`` and the FMU core
+step through it (:func:`whole_step`).
 
-Both do the same operations in the same order as the compiled RK4 kernel of
-``model.step``: per row the stiffness sum, then the damping sum, in column order (the
-fallback skips the zero entries, which adds exact zeros), the Hertz force where the
-compression is positive (loss of contact: no force), then the division by the mass; RK4
-stage sums as written in ``model._rk4_substeps``. So the fallback and the kernel agree to
-the last bit on this machine, and both agree with the numpy reference, whose matrix
-products sum in BLAS order, to round-off (tests/test_speed_vehicle.py).
+Both do the same operations in the same order: per row the stiffness sum, then the damping
+sum, in column order (the fallback skips only the entries that are zero in both matrices,
+and a zero entry of one adds an exact zero), the Hertz force where the compression is
+positive (loss of contact: no force), then the division by the mass; RK4 stage sums as
+written in ``model._rk4_substeps``. So the fallback and the kernel agree to the last bit
+on this machine, and both agree with the numpy reference, whose matrix products sum in
+BLAS order, to round-off (tests/test_speed_vehicle.py).
 
 Only the Hertz law (one constant per wheel; a train of vehicles with different constants
 included) has a plan; any other law (:class:`~railcosim_fmus.vehicle.contact.LinearisedHertzLaw`)
@@ -43,6 +44,7 @@ from .model import (
     VehicleStepError,
     substep_count,
 )
+from .train import TrainContactLaw
 
 __all__ = ["StepPlan", "StepResult", "kernel_arrays", "plan_for", "python_step",
            "stage_fractions", "whole_step"]
@@ -83,11 +85,11 @@ def _hertz_constants(model: VehicleModel) -> list[float] | None:
     n = model.wheelset_count
     if type(law) is HertzLaw:
         return [float(law.hertz_constant)] * n
-    laws = getattr(law, "laws", None)  # a train's TrainContactLaw
-    counts = getattr(law, "wheel_counts", None)
-    if laws is None or counts is None or not all(type(each) is HertzLaw for each in laws):
+    if not (isinstance(law, TrainContactLaw)
+            and all(type(each) is HertzLaw for each in law.laws)):
         return None
-    return [float(each.hertz_constant) for each, count in zip(laws, counts, strict=True)
+    return [float(each.hertz_constant)  # type: ignore[attr-defined]
+            for each, count in zip(law.laws, law.wheel_counts, strict=True)
             for _ in range(count)]
 
 
@@ -133,8 +135,8 @@ class StepPlan:
         return self._step_kernel is not None
 
     def substeps(self, step_size: float) -> int:
-        """RK4 substeps of a step (cached per step size); VehicleStepError as ``model.step``
-        for a bad step size or too many substeps."""
+        """RK4 substeps of a step (cached per step size); VehicleStepError as
+        ``model.reference_step`` for a bad step size or too many substeps."""
         count = self._substeps.get(step_size)
         if count is None:
             if not (math.isfinite(step_size) and step_size > 0.0):
