@@ -13,10 +13,13 @@ each figure is the best block of the repeats (time.perf_counter), in microsecond
 Cases: the paper's bogie (2 wheels) and a 4-car train (four X2000 power-car cores, 16
 wheels; per pass of all four), each with numba (``numba``) and without (``numpy``: the
 previous path's numpy code against the plan's pure-Python fallback). ``old`` is
-``whole_step = False``: ``model.reference_step`` on a ``RailMotion``, outputs from
-``evaluate``, the Jacobian from ``jacobian.step_jacobian``, exactly the code before issue 15's
-vehicle work. A step has ``--passes`` passes (the paper case: 3.25), 0.1 ms steps, a rail
-moving some 30 um under every wheel.
+``whole_step = False``: the step of the code before the whole-step plan, ``model.reference_step``
+on a ``RailMotion`` (its numba part ``rk4_hertz``, now running the shared substep routine
+with the same results), outputs from ``evaluate``, the Jacobian from
+``jacobian.step_jacobian``; the snapshot copy and the getters' float cache are the new ones
+in both, so ``state`` and the reads are not the previous code's (bench_speed_parts.py
+``--loop`` on the previous commit gives those). A step has ``--passes`` passes (the paper
+case: 3.25), 0.1 ms steps, a rail moving some 30 um under every wheel.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_vehicle_pass.py [--steps 200] [--repeats 5]
 
