@@ -269,24 +269,23 @@ def python_step(plan: StepPlan, q: list[float], v: list[float], z0: list[float],
 
 
 def _stage_rails(z0: list[float], vz0: list[float], z1: list[float], vz1: list[float],
-                 step_size: float, substeps: int) -> list[list[float]]:
+                 step_size: float, substeps: int) -> list[tuple[float, ...]]:
     """Rail at the stage times (the kernel's ``_stage_rails``): the cubic Hermite curve of
     ``model.RailMotion.polynomial``, exactly z0 at the start and z1 at the end."""
-    d0 = [x * step_size for x in vz0]
-    d1 = [x * step_size for x in vz1]
-    c2 = [3.0 * (b - a) - 2.0 * p - r for a, b, p, r in zip(z0, z1, d0, d1, strict=True)]
-    c3 = [2.0 * (a - b) + p + r for a, b, p, r in zip(z0, z1, d0, d1, strict=True)]
-    coefficients = list(zip(z0, d0, c2, c3, strict=True))
-    rails = [z0]
-    for k in range(substeps):
-        s = (k + 0.5) / substeps
-        rails.append([a + s * (b + s * (c + s * d)) for a, b, c, d in coefficients])
-        if k + 1 == substeps:
-            rails.append(z1)
-        else:
-            s = (k + 1) / substeps
-            rails.append([a + s * (b + s * (c + s * d)) for a, b, c, d in coefficients])
-    return rails
+    times = [((k + 0.5) / substeps, (k + 1) / substeps) for k in range(substeps)]
+    wheels = []
+    for start, start_v, end, end_v in zip(z0, vz0, z1, vz1, strict=True):
+        d0 = start_v * step_size
+        d1 = end_v * step_size
+        c2 = 3.0 * (end - start) - 2.0 * d0 - d1
+        c3 = 2.0 * (start - end) + d0 + d1
+        values = [start]
+        for middle, last in times:
+            values.append(start + middle * (d0 + middle * (c2 + middle * c3)))
+            values.append(start + last * (d0 + last * (c2 + last * c3)))
+        values[-1] = end  # the end of the step exactly
+        wheels.append(values)
+    return list(zip(*wheels, strict=True))
 
 
 _PLANS: dict[int, tuple[weakref.ref, StepPlan | None]] = {}
