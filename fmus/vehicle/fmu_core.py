@@ -704,6 +704,8 @@ class VehicleFmuCore:
         The outputs are those read before the snapshot (not recomputed by another path)."""
         saved = snapshot["runtime"]
         self._run = saved.copy() if self._share else copy.deepcopy(saved)
+        if not self._share and self._run.state is not None:
+            _frozen_state(self._run.state)  # a deep copy is writable: the kernels' state type
         self._invalidate()
         self._values = snapshot.get("values")
         setup = snapshot.get("setup")
