@@ -118,13 +118,17 @@ class StepPlan:
         self.hertz = np.array(hertz, dtype=float)
         # lists for the Python fallback: per row (column, stiffness, damping) where either is
         # not zero (the zero one adds an exact zero: the kernel's sums, bit for bit)
-        self.rows = [tuple((c, float(k), float(d)) for c, (k, d) in enumerate(zip(
+        rows = [tuple((c, float(k), float(d)) for c, (k, d) in enumerate(zip(
             k_row, d_row, strict=True)) if k != 0.0 or d != 0.0)
             for k_row, d_row in zip(self.stiffness, self.damping, strict=True)]
-        self.f_list = [float(x) for x in self.constant_force]
-        self.m_list = [float(x) for x in self.mass]
         self.wheels = [(i, int(j), float(c)) for i, (j, c) in
                        enumerate(zip(self.wheel_index, self.hertz, strict=True))]
+        wheel_of_dof = {wheel[1]: wheel for wheel in self.wheels}
+        self.rows: list[tuple[float, float, tuple[tuple[int, float, float], ...],
+                              tuple[int, int, float] | None]] = [
+            (float(force), float(mass), row, wheel_of_dof.get(r)) for r, (force, mass, row)
+            in enumerate(zip(self.constant_force, self.mass, rows, strict=True))]
+        """Per dof: constant force, mass, the row's non-zeros, its wheel (i, dof, C_H) or None."""
         kernels = compiled_vehicle_kernels() if compiled else None
         self._step_kernel: Callable | None = kernels[0] if kernels else None
         self._tangent_kernel: Callable | None = kernels[1] if kernels else None
@@ -210,24 +214,26 @@ def plan_for(model: VehicleModel, compiled: bool = True) -> StepPlan | None:
     return None if hertz is None else StepPlan(model, hertz, compiled)
 
 
-def _accelerations(plan: StepPlan, q: list[float], v: list[float], rail: list[float],
-                   drop: list[float] | None) -> list[float]:
-    """q'' at one stage (the kernel's ``_stage`` in Python)."""
+def _accelerations(plan: StepPlan, q: list[float], v: list[float], rail: Sequence[float],
+                   drop: Sequence[float] | None) -> list[float]:
+    """q'' at one stage (the kernel's ``_stage`` in Python, row by row: the same operations)."""
     out = []
-    for force, row in zip(plan.f_list, plan.rows, strict=True):
+    for force, mass, row, wheel in plan.rows:
         acc = 0.0
         dmp = 0.0
         for c, k, d in row:
             acc += k * q[c]
             dmp += d * v[c]
-        out.append(force - acc - dmp)
-    for i, j, hertz in plan.wheels:
-        compression = q[j] - rail[i]
-        if drop is not None:
-            compression = compression - drop[i]
-        if compression > 0.0:
-            out[j] -= hertz * compression ** 1.5
-    return [a / m for a, m in zip(out, plan.m_list, strict=True)]
+        value = force - acc - dmp
+        if wheel is not None:
+            i, j, hertz = wheel
+            compression = q[j] - rail[i]
+            if drop is not None:
+                compression = compression - drop[i]
+            if compression > 0.0:
+                value -= hertz * compression ** 1.5
+        out.append(value / mass)
+    return out
 
 
 def python_step(plan: StepPlan, q: list[float], v: list[float], z0: list[float],
