@@ -11,6 +11,8 @@ Jacobian, exact to round-off only (tolerance 1e-12 of each history's peak; measu
 
 from __future__ import annotations
 
+from dataclasses import fields
+
 import numpy as np
 import pytest
 from railcosim_fmus.track_ground.compliance import StepCompliance
@@ -70,8 +72,8 @@ def test_repeated_passes_equal_the_direct_step(ci_track, compiled, contacts):
                 assert np.array_equal(out_a.rail_z, out_d.rail_z)
                 assert np.array_equal(out_a.rail_vz, out_d.rail_vz)
             if not compiled:
-                for field in ("q", "modal_load", "modal_load_rate", "force_rate", "speed"):
-                    assert np.array_equal(getattr(a_new, field), getattr(d_new, field)), field
+                for name in ("q", "modal_load", "modal_load_rate", "force_rate", "speed"):
+                    assert np.array_equal(getattr(a_new, name), getattr(d_new, name)), name
         a, d = a_new, d_new
     assert affine.plan_hits == 6 * 2
     for name, pairs in history.items():
@@ -237,3 +239,32 @@ def test_rail_surface_spline_on_floats_equals_scipys_bit_for_bit():
     values, slopes = pieces.evaluate(points.tolist())
     assert np.array_equal(np.array(values), profile.irregularity(points))
     assert np.array_equal(np.array(slopes), profile.slope(points))
+
+
+def test_a_repeated_pass_state_is_read_only_and_copies_as_a_plain_state(ci_track):
+    """The state of a repeated pass (modal arrays computed when read) behaves as a frozen
+    TrackState: read-only arrays, a write fails loudly, a copy is a writeable TrackState with
+    the same numbers, and the next step from it equals the next step from a direct state."""
+    from railcosim_fmus.track_ground.dynamics import TrackState
+
+    _, _, _, model = ci_track("rigid")
+    affine = MovingLoadTrack(model, compiled=False, affine=True)
+    direct = MovingLoadTrack(model, compiled=False)
+    x = np.array([6.0, 3.1])
+    start = direct.static_state(x, np.full(2, 89.5e3))
+    x1 = x + SPEED * H
+    affine.step(start, x1, np.array([9e4, 8.9e4]), H)
+    pending, _ = affine.step(start, x1, np.array([9.1e4, 8.8e4]), H)
+    plain, _ = direct.step(start, x1, np.array([9.1e4, 8.8e4]), H)
+    assert affine.plan_hits == 1 and pending.frozen
+    with pytest.raises(ValueError, match="read-only"):
+        pending.q[0] = 0.0
+    copy = pending.copy()
+    assert type(copy) is TrackState and copy.q.flags.writeable
+    for field in fields(TrackState):  # every field bit for bit (numpy path)
+        assert np.array_equal(getattr(copy, field.name), getattr(plain, field.name)), field.name
+    force = np.array([9.2e4, 8.7e4])
+    _, out_a = affine.step(pending, x1 + SPEED * H, force, H)
+    _, out_d = direct.step(plain, x1 + SPEED * H, force, H)
+    assert np.array_equal(out_a.rail_z, out_d.rail_z)
+    assert np.array_equal(out_a.rail_vz, out_d.rail_vz)
