@@ -617,10 +617,13 @@ class MovingLoadTrack:
             return None
         x = x_end.tolist()
         for plan in reversed(self._plans):
-            if plan.state is state and plan.h == h and len(plan.x) == len(x):
-                if all(abs(a - b) <= SAME_POSITION_ULPS * _ULP * max(abs(b), 1.0)
-                       for a, b in zip(x, plan.x, strict=True)):
-                    return plan
+            if plan.state is not state or plan.h != h or len(plan.x) != len(x):
+                continue
+            for a, b in zip(x, plan.x, strict=True):
+                if abs(a - b) > SAME_POSITION_ULPS * _ULP * max(abs(b), 1.0):
+                    break
+            else:
+                return plan
         return None
 
     def step(self, state: TrackState, x_end: np.ndarray, force_end: np.ndarray, h: float
