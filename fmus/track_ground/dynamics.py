@@ -54,6 +54,7 @@ that step (see :class:`MovingLoadTrack`).
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
@@ -290,7 +291,7 @@ class _StepPlan:
         self.start_force = state.force.tolist()
         self.back = ((state.force - state.previous_force) / hp).tolist() if hp > 0 else None
         self._jacobian = jacobian
-        self._stacked: np.ndarray | None = None
+        self._stacked = None if jacobian is None else _frozen(np.vstack(jacobian))
         self._make_jacobian = make_jacobian
 
     def jacobian(self) -> tuple[np.ndarray, np.ndarray]:
@@ -635,11 +636,11 @@ class MovingLoadTrack:
         Raises ValueError (naming the contact and position) for a contact outside the track,
         and for a non-positive or non-finite step.
         """
-        if not (np.isfinite(h) and h > 0):
+        if not (math.isfinite(h) and h > 0):
             raise ValueError(f"step size h = {h!r} s: must be a finite positive number")
         x_end = np.asarray(x_end, dtype=float)
         force_end = np.asarray(force_end, dtype=float)
-        if not np.all(np.isfinite(force_end)):
+        if not np.isfinite(force_end).all():
             raise ValueError(f"contact forces must be finite, got {force_end.tolist()}")
         h = float(h)
         affine = self.affine and self.reuse
