@@ -54,6 +54,7 @@ that step (see :class:`MovingLoadTrack`).
 
 from __future__ import annotations
 
+import math
 import os
 from collections.abc import Callable
 from dataclasses import dataclass, field, fields
@@ -290,7 +291,7 @@ class _StepPlan:
         self.start_force = state.force.tolist()
         self.back = ((state.force - state.previous_force) / hp).tolist() if hp > 0 else None
         self._jacobian = jacobian
-        self._stacked: np.ndarray | None = None
+        self._stacked = None if jacobian is None else _frozen(np.vstack(jacobian))
         self._make_jacobian = make_jacobian
 
     def jacobian(self) -> tuple[np.ndarray, np.ndarray]:
@@ -617,10 +618,13 @@ class MovingLoadTrack:
             return None
         x = x_end.tolist()
         for plan in reversed(self._plans):
-            if plan.state is state and plan.h == h and len(plan.x) == len(x):
-                if all(abs(a - b) <= SAME_POSITION_ULPS * _ULP * max(abs(b), 1.0)
-                       for a, b in zip(x, plan.x, strict=True)):
-                    return plan
+            if plan.state is not state or plan.h != h or len(plan.x) != len(x):
+                continue
+            for a, b in zip(x, plan.x, strict=True):
+                if abs(a - b) > SAME_POSITION_ULPS * _ULP * max(abs(b), 1.0):
+                    break
+            else:
+                return plan
         return None
 
     def step(self, state: TrackState, x_end: np.ndarray, force_end: np.ndarray, h: float
@@ -632,11 +636,11 @@ class MovingLoadTrack:
         Raises ValueError (naming the contact and position) for a contact outside the track,
         and for a non-positive or non-finite step.
         """
-        if not (np.isfinite(h) and h > 0):
+        if not (math.isfinite(h) and h > 0):
             raise ValueError(f"step size h = {h!r} s: must be a finite positive number")
         x_end = np.asarray(x_end, dtype=float)
         force_end = np.asarray(force_end, dtype=float)
-        if not np.all(np.isfinite(force_end)):
+        if not np.isfinite(force_end).all():
             raise ValueError(f"contact forces must be finite, got {force_end.tolist()}")
         h = float(h)
         affine = self.affine and self.reuse
