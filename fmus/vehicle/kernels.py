@@ -1,10 +1,14 @@
-"""Optional compiled RK4 step of the vehicle (numba), for the Hertz law and round wheels.
+"""Optional compiled steps of the vehicle (numba), for the Hertz law.
 
-:func:`compiled_rk4` returns the kernel ``kernels_numba.rk4_hertz`` or None (numba missing or
-``RAILCOSIM_NUMBA=0``: :mod:`railcosim_fmus.common.jit`); :func:`railcosim_fmus.vehicle.model.step`
-then runs its numpy loop, the reference (unchanged). The kernel does the same operations per
-component; the matrix products sum in their own order, so it agrees with numpy to round-off
-(tested within 1e-13 relative).
+:func:`compiled_vehicle_kernels` returns the whole-step kernels of
+:class:`railcosim_fmus.vehicle.stepper.StepPlan` (``kernels_numba.vehicle_step`` and its
+tangent-linear, wheel defects included) or None, then the plan runs its pure-Python fallback.
+:func:`compiled_rk4` returns ``kernels_numba.rk4_hertz`` (round wheels) for
+:func:`railcosim_fmus.vehicle.model.reference_step`, or None: it then runs its numpy loop,
+the reference. None means numba missing or ``RAILCOSIM_NUMBA=0``
+(:mod:`railcosim_fmus.common.jit`). The kernels do the same operations per component; the
+matrix products sum in their own order, so they agree with numpy to round-off (tested
+within 1e-13 relative).
 """
 
 from __future__ import annotations
@@ -23,7 +27,8 @@ _KERNEL: list[Callable | None] = []
 
 def compiled_rk4() -> Callable | None:
     """The numba RK4 kernel (see ``kernels_numba.rk4_hertz``), or None; loaded (or compiled)
-    on the first call, for the argument types of :func:`railcosim_fmus.vehicle.model.step`
+    on the first call, for the argument types of
+    :func:`railcosim_fmus.vehicle.model.reference_step`
     (read-only model matrices, fresh float arrays)."""
     if not _KERNEL:
         module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "vehicle")
