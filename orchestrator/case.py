@@ -15,7 +15,7 @@ Example (paths are relative to the case file)::
     [coupling]                  # all optional, defaults of CouplingSettings
     coupling = "iterative"      # or "explicit"
     scheme = "gauss-seidel"     # or "jacobi"
-    acceleration = "iqn-ils"    # or "newton", "auto", "aitken", "constant"
+    acceleration = "auto"       # or "newton", "iqn-ils", "aitken", "constant"
     max_iterations = 25
     initial_relaxation = 0.5
     reuse_steps = 2

@@ -213,20 +213,24 @@ class StepControl:
 class CouplingSettings:
     """How the master couples the slaves.
 
-    Defaults: iterative Gauss-Seidel in the order the slaves are given, accelerated by IQN-ILS
-    reusing the secant information of the last 2 accepted steps, quadratic extrapolation of
-    the interface as the predictor, at most 25 iterations per step.
+    Defaults: iterative Gauss-Seidel in the order the slaves are given, accelerated by the
+    interface Jacobian where the FMUs declare step Jacobians ('auto': Newton, then IQN-ILS)
+    and by IQN-ILS alone where none do, reusing the secant information of the last 2 accepted
+    steps, quadratic extrapolation of the interface as the predictor, at most 25 iterations
+    per step.
     """
 
     coupling: str = "iterative"
     """'iterative' (save state, iterate with rollback) or 'explicit' (one pass, no rollback)."""
     scheme: str = "gauss-seidel"
     """'gauss-seidel' (slaves stepped in order, later slaves see fresh outputs) or 'jacobi'."""
-    acceleration: str = "iqn-ils"
+    acceleration: str = "auto"
     """'iqn-ils' (interface quasi-Newton, least squares), 'newton' (IQN-ILS on top of the
     interface Jacobian assembled from the step Jacobians the FMUs declare: Newton where they
     are complete, IQN-ILS where none are; docs/orchestrator.md, "Interface Jacobian"), 'auto'
-    ('newton' if any FMU declares a step Jacobian, else 'iqn-ils'), 'aitken' (dynamic
+    ('newton' if any FMU declares a step Jacobian, else 'iqn-ils'; the default since issue
+    15: the project's pair takes 2.24 passes per step instead of 3.25, a 16-wheel train 2.89
+    instead of 5.33, at the same accuracy), 'aitken' (dynamic
     relaxation) or 'constant' (fixed relaxation `initial_relaxation`; 1.0 is plain
     fixed-point iteration).
     Aitken suits Gauss-Seidel; with Jacobi on a force/displacement split it may not converge

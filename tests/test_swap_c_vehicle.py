@@ -305,7 +305,11 @@ def test_swap_c_vehicle_carries_its_static_wheel_load_on_the_track(
 def test_swap_c_vehicle_for_the_pythonfmu_vehicle_gives_the_same_run(
         c_vehicle_fmu: Path, single_contact_fmus: dict[str, Path], swap_cache_dir: Path) -> None:
     # 0.03 s at 200 km/h: 1.7 m over the sleepers from a static start, a dynamic run
-    results = {name: _couple(path, single_contact_fmus["track"], swap_cache_dir, SPEED, 0.03)
+    # both with IQN-ILS: the C vehicle declares no step Jacobian, so with the default 'auto'
+    # the pythonfmu pair would couple by Newton (fewer passes) and the counts not compare
+    iqn = CouplingSettings(acceleration="iqn-ils")
+    results = {name: _couple(path, single_contact_fmus["track"], swap_cache_dir, SPEED, 0.03,
+                             iqn)
                for name, path in (("c", c_vehicle_fmu),
                                   ("pythonfmu", single_contact_fmus["vehicle"]))}
     for result in results.values():
