@@ -36,23 +36,35 @@ wheel passes a rail node or a knot (and at the output times), and are subdivided
 at most ``max_step``; between breakpoints the solution is smooth and the method keeps its
 order (measured: tests/test_reference_monolithic.py and the README). Loss of contact (F = 0)
 is allowed (the max in the Hertz law), at a local loss of order.
+
+Two implementations of the same run (issue 15): ``MonolithicSolver.run_numpy`` (the steps
+below, numpy) and ``run_compiled`` (``kernels_numba.run``: the whole run, steps and outputs,
+compiled with numba, the modal algebra rearranged as that module's docstring says; agrees
+with the numpy path to round-off, tests/test_reference_compiled.py). ``run`` takes the
+compiled one when numba imports, ``RAILCOSIM_NUMBA`` is not ``0`` and the case is one it
+covers (Hertz contact laws, no irregularity or a plain spline profile without rail defects);
+else the numpy one.
 """
 
 from __future__ import annotations
 
 import math
 import time as wallclock
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+from typing import Any, overload
 
 import numpy as np
-from railcosim_fmus.common.errors import ParameterError
+from railcosim_fmus.common.errors import ParameterError, SolverError
 from railcosim_fmus.track_ground.elements import linear_interpolation
 from railcosim_fmus.track_ground.modal import ModalModel
-from railcosim_fmus.vehicle.contact import contact_compression, solve_contact_forces
+from railcosim_fmus.vehicle.contact import HertzLaw, contact_compression, solve_contact_forces
 
 from .case import ReferenceCase, output_times
 from .coupling import ModalRail, VehicleMatrices
-from .outputs import OutputTable, Snapshot, write_results
+from .outputs import PROBE_GROUPS, OutputTable, Snapshot, write_results
 
 __all__ = ["MonolithicSettings", "MonolithicSolver", "RADAU_A", "RADAU_C", "load_model",
            "solve_monolithic"]
@@ -68,6 +80,77 @@ RADAU_A = np.array([
 """Coefficients of the 3-stage Radau IIA method (its last row are the weights)."""
 _GAMMA, _T = np.linalg.eig(RADAU_A)
 _TINV = np.linalg.inv(_T)
+
+_KERNEL_SOURCE = Path(__file__).with_name("kernels_numba.py")
+
+
+def compiled_kernels() -> ModuleType | None:
+    """The compiled run (``kernels_numba``) through the FMUs' stable on-disk numba cache
+    (``railcosim_fmus.common.jit``), or None: no numba, or ``RAILCOSIM_NUMBA=0``."""
+    from railcosim_fmus.common.jit import load_kernels
+
+    return load_kernels(_KERNEL_SOURCE, "reference_monolithic")
+
+
+def _radau_polynomials() -> tuple:
+    """Constants of (I - z A)^-1 A = (A + z N1 + z^2 det(A) I) / D(z) and
+    (I - z A)^-1 1 = (1 + z s1 + z^2 s2) / D(z), D = 1 - a1 z + c2 z^2 - det(A) z^3."""
+    a = RADAU_A
+    a1 = float(np.trace(a))
+    c2 = float((a1 * a1 - np.trace(a @ a)) / 2.0)
+    d3 = float(np.linalg.det(a))
+    n1 = a @ a - a1 * a
+    ones = np.ones(3)
+    s1 = (a - a1 * np.eye(3)) @ ones
+    s2 = (a @ a - a1 * a + c2 * np.eye(3)) @ ones
+    return (RADAU_C.copy(), a.copy(), a1, c2, d3, np.ascontiguousarray(n1), s1, s2)
+
+
+_SPLIT: dict[int, tuple[ModalModel, tuple[np.ndarray, ...]]] = {}
+"""Real and imaginary parts of the last model's modal data (one entry: the model's id)."""
+
+
+def _split_model(model: ModalModel) -> tuple[np.ndarray, ...]:
+    """(lam_re, lam_im, shapes_re, shapes_im) contiguous, cached for the last model."""
+    cached = _SPLIT.get(id(model))
+    if cached is not None and cached[0] is model:
+        return cached[1]
+    lam = np.asarray(model.eigenvalues, dtype=complex)
+    shapes = np.asarray(model.rail_shapes, dtype=complex)
+    arrays = (np.ascontiguousarray(lam.real), np.ascontiguousarray(lam.imag),
+              np.ascontiguousarray(shapes.real), np.ascontiguousarray(shapes.imag))
+    _SPLIT.clear()
+    _SPLIT[id(model)] = (model, arrays)
+    return arrays
+
+
+def _parts(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    values = np.atleast_2d(np.asarray(values, dtype=complex))
+    return np.ascontiguousarray(values.real), np.ascontiguousarray(values.imag)
+
+
+def _hertz_constants(law: Any, n: int) -> np.ndarray | None:
+    """C_H of each wheel if every wheel's law is a HertzLaw (else None: numpy path)."""
+    if isinstance(law, HertzLaw):
+        return np.full(n, float(law.hertz_constant))
+    laws, counts = getattr(law, "laws", None), getattr(law, "wheel_counts", None)
+    if laws is None or counts is None or not all(isinstance(x, HertzLaw) for x in laws):
+        return None
+    return np.concatenate([np.full(c, float(x.hertz_constant))
+                           for x, c in zip(laws, counts, strict=True)])
+
+
+def _spline_of(surface: Any) -> tuple[bool, np.ndarray, np.ndarray] | None:
+    """(has_profile, knots, coefficients) of the surface's cubic spline, or None if the
+    surface is not a plain spline profile (rail defects: numpy path)."""
+    if surface.profile is None:
+        return False, np.zeros(2), np.zeros((4, 1))
+    spline = getattr(surface.profile, "_spline", None)
+    if type(surface.profile).__name__ != "SmoothProfile" or spline is None or \
+            np.asarray(spline.c).shape[0] != 4:
+        return None
+    return True, np.ascontiguousarray(spline.x, dtype=float), \
+        np.ascontiguousarray(spline.c, dtype=float)
 
 
 @dataclass(frozen=True)
@@ -151,6 +234,7 @@ class MonolithicSolver:
         self._tinv_a = _TINV @ RADAU_A
         self._stage_mix = _T[:, :, None] * self._tinv_a[None, :, :]  # [k, p, l]
         self.n = case.wheel_count
+        self._times: np.ndarray | None = None
         self.lam = self.rail.eigenvalues
         self.weight = self.rail.weight
         probes = case.probes
@@ -332,7 +416,129 @@ class MonolithicSolver:
 
     def run(self) -> tuple[list[Snapshot], list, dict[str, float]]:
         """Integrate over the case; returns (snapshots at the output times, per-interval
-        StepStats, totals: internal steps, Newton iterations, wall time)."""
+        StepStats, totals: internal steps, Newton iterations, wall time). The compiled run
+        when available (see the module docstring), else :meth:`run_numpy`."""
+        kernels = compiled_kernels()
+        if kernels is not None and self.compiled_inputs() is not None:
+            return self.run_compiled(kernels)
+        return self.run_numpy()
+
+    def compiled_inputs(self) -> dict[str, Any] | None:
+        """What the compiled run needs beyond the solver's arrays, or None if it does not
+        cover the case (a contact law other than Hertz, a rail surface with defects)."""
+        hertz = _hertz_constants(self.law, self.n)
+        spline = _spline_of(self.case.surface)
+        if hertz is None or spline is None:
+            return None
+        return {"hertz": hertz, "spline": spline}
+
+    def run_compiled(self, kernels: ModuleType
+                     ) -> tuple[list[Snapshot], list, dict[str, float]]:
+        """:meth:`run_numpy` with the compiled kernel ``kernels.run`` (same steps, Newton
+        iteration and outputs; round-off differences only)."""
+        arrays, stats, totals = self.compiled_arrays(kernels)
+        return list(SnapshotRows(arrays)), self._step_stats(stats), totals
+
+    def compiled_arrays(self, kernels: ModuleType
+                        ) -> tuple[dict[str, np.ndarray], np.ndarray, dict[str, float]]:
+        """The compiled run's outputs as arrays (one row per output time: time, x, force,
+        compression, rail_deflection, irregularity, rail_vz, positions, velocities,
+        accelerations (n_out, ...), probes (n_out, 5, 3) in PROBE_GROUPS order), per-interval
+        (iterations, worst scaled correction) and the totals."""
+        started = wallclock.perf_counter()
+        inputs = self.compiled_inputs()
+        if inputs is None:
+            raise ParameterError("the compiled monolithic run covers Hertz contact laws and "
+                                 "plain spline (or no) irregularity only; use run_numpy")
+        case, model = self.case, self.model
+        times = self._output_times()
+        breaks = np.ascontiguousarray(self.breakpoints(), dtype=float)
+        state = self.initial_state()
+        lam_re, lam_im, sh_re, sh_im = _split_model(model)
+        has_profile, knots, coef = inputs["spline"]
+        surface = case.surface
+        model_data = (lam_re, lam_im, np.ascontiguousarray(self.weight), sh_re, sh_im,
+                      np.ascontiguousarray(model.rail_x, dtype=float),
+                      np.ascontiguousarray(model.rail_phi, dtype=float),
+                      np.ascontiguousarray(model.rail_residual, dtype=float), knots, coef,
+                      float(surface.scale), float(surface.offset), has_profile)
+        v = self.vehicle
+        vehicle = (np.ascontiguousarray(v.mass, dtype=float),
+                   np.ascontiguousarray(v.stiffness, dtype=float),
+                   np.ascontiguousarray(v.damping, dtype=float),
+                   np.ascontiguousarray(v.constant_force, dtype=float),
+                   np.ascontiguousarray(v.wheel_index, dtype=np.int64), inputs["hertz"])
+        stepping = (np.ascontiguousarray(self.jac), np.ascontiguousarray(self.b),
+                    np.ascontiguousarray(self.e))
+        names = ("sleeper", "ballast_bottom")
+        sleeper_re, sleeper_im = _parts(np.array([self._sleeper_shapes[k] for k in names]))
+        sleeper_res = np.array([model.probe_residual[k][self.sleeper_index] for k in names],
+                               dtype=float)
+        m = self.lam.size
+        if self.soil_nodes is None:
+            soil_re = soil_im = np.zeros((0, m))
+            soil_res = np.zeros((0, model.rail_residual.shape[0]))
+            soil_w = np.zeros(0)
+        else:
+            soil_re, soil_im = _parts(np.array(self._soil_shapes))
+            soil_res = np.array([model.probe_residual["soil_surface"][int(k)]
+                                 for k in self.soil_nodes], dtype=float)
+            soil_w = np.asarray(self.soil_weights, dtype=float)
+        probe_re, probe_im = _parts(self._probe_rows)
+        geometry = (float(case.first_wheel_position), float(case.speed),
+                    float(case.start_time), np.ascontiguousarray(case.wheel_offsets(),
+                                                                 dtype=float),
+                    np.ascontiguousarray(self.probe_rail.dofs, dtype=np.int64),
+                    np.ascontiguousarray(self.probe_rail.n, dtype=float), probe_re, probe_im,
+                    sleeper_re, sleeper_im, sleeper_res, soil_re, soil_im, soil_res, soil_w)
+        rows, n, d = times.size, self.n, self.vehicle.dof_count
+        arrays = {"time": np.empty(rows), "x": np.empty((rows, n)),
+                  "force": np.empty((rows, n)), "compression": np.empty((rows, n)),
+                  "rail_deflection": np.empty((rows, n)), "irregularity": np.empty((rows, n)),
+                  "rail_vz": np.empty((rows, n)), "positions": np.empty((rows, d)),
+                  "velocities": np.empty((rows, d)), "accelerations": np.empty((rows, d)),
+                  "probes": np.empty((rows, len(PROBE_GROUPS), 3))}
+        outputs = tuple(arrays[k] for k in (
+            "time", "x", "force", "compression", "rail_deflection", "irregularity", "rail_vz",
+            "positions", "velocities", "accelerations", "probes"))
+        stats = np.zeros((max(rows - 1, 0), 2))
+        q_re = np.ascontiguousarray(state.q.real)
+        q_im = np.ascontiguousarray(state.q.imag)
+        y = np.array(state.y, dtype=float)
+        force = np.array(state.force, dtype=float)
+        settings = self.settings
+        status, steps, newton, when, correction = kernels.run(
+            np.ascontiguousarray(times, dtype=float), breaks, float(settings.max_step),
+            float(settings.newton_tolerance), int(settings.max_newton_iterations), q_re, q_im,
+            y, force, _radau_polynomials(), model_data, vehicle, stepping, geometry, outputs,
+            stats)
+        if status == kernels.NO_CONVERGENCE:
+            raise SolverError(f"contact Newton iteration did not converge in "
+                              f"{settings.max_newton_iterations} iterations (last correction "
+                              f"{correction:.3g} N) in the step from t = {when!r} s")
+        if status != kernels.OK:
+            raise SolverError(f"singular stage equations in the step from t = {when!r} s")
+        totals = {"internal_steps": int(steps), "newton_iterations": int(newton),
+                  "wall_time": wallclock.perf_counter() - started}
+        return arrays, stats, totals
+
+    def _output_times(self) -> np.ndarray:
+        """``output_times(case)``, computed once (exact fractions: some ms per run)."""
+        if self._times is None:
+            self._times = output_times(self.case)
+        return self._times
+
+    def _step_stats(self, stats: np.ndarray) -> list:
+        """StepStats of each output interval from the compiled run's (iterations, worst)."""
+        from railcosim_orchestrator.master import StepStats
+
+        times = self._output_times()
+        return [StepStats(k, float(times[k]), float(times[k] - times[k - 1]), int(its),
+                          int(its), float(worst), 0, 0)
+                for k, (its, worst) in enumerate(stats.tolist(), start=1)]
+
+    def run_numpy(self) -> tuple[list[Snapshot], list, dict[str, float]]:
+        """Integrate over the case with :meth:`step` (numpy); returns as :meth:`run`."""
         from railcosim_orchestrator.master import StepStats
 
         started = wallclock.perf_counter()
@@ -393,6 +599,80 @@ def _extrapolate(previous: tuple[float, np.ndarray], t: float, h: float) -> np.n
     return np.maximum(out, 0.0)
 
 
+class SnapshotRows(Sequence[Snapshot]):
+    """The compiled run's outputs as a sequence of :class:`Snapshot` (made on access: a run
+    has thousands, and creating them all costs more than the run)."""
+
+    _KEYS = ("x", "force", "compression", "rail_deflection", "irregularity", "rail_vz",
+             "positions", "velocities", "accelerations")
+
+    def __init__(self, arrays: dict[str, np.ndarray]) -> None:
+        self.arrays = arrays
+
+    def __len__(self) -> int:
+        return int(self.arrays["time"].size)
+
+    @overload
+    def __getitem__(self, index: int) -> Snapshot: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> list[Snapshot]: ...
+
+    def __getitem__(self, index: int | slice) -> Snapshot | list[Snapshot]:
+        if isinstance(index, slice):
+            return [self[k] for k in range(*index.indices(len(self)))]
+        k = range(len(self))[index]  # IndexError as a list's
+        a = self.arrays
+        probes = a["probes"][k].tolist()
+        return Snapshot(float(a["time"][k]), *(a[key][k] for key in self._KEYS),
+                        probes={g: tuple(v) for g, v in zip(PROBE_GROUPS, probes, strict=True)})
+
+
+def _table_values(table: OutputTable, arrays: dict[str, np.ndarray]) -> np.ndarray:
+    """The output table's rows (``OutputTable.row`` of every snapshot) from the compiled
+    run's arrays at once."""
+    values = np.empty((arrays["time"].size, len(table.names)))
+    for j, name in enumerate(table.names):
+        kind, index = table.available[name]
+        if kind == "rail_z":
+            values[:, j] = arrays["rail_deflection"][:, index] + \
+                arrays["irregularity"][:, index]
+        elif kind.startswith("probe:"):
+            values[:, j] = arrays["probes"][:, PROBE_GROUPS.index(kind[6:]), index]
+        else:
+            values[:, j] = arrays[kind][:, index]
+    return values
+
+
+def _result_of(table: OutputTable, arrays: dict[str, np.ndarray], stats: np.ndarray):
+    """The Recorder's Result of the compiled run without files (what ``write_results`` with
+    no directory returns: the same values, step statistics as ``MonolithicSolver._step_stats``
+    gives them), built from the arrays at once."""
+    from dataclasses import MISSING, fields
+
+    from railcosim_orchestrator.master import StepStats
+    from railcosim_orchestrator.recording import Result
+
+    times = arrays["time"]
+    count = stats.shape[0]
+    iterations = stats[:, 0].astype(np.int64)
+    known = {"step": np.arange(1, count + 1), "time": times[1:].copy(),
+             "step_size": times[1:] - times[:-1], "iterations": iterations,
+             "total_iterations": iterations.copy(), "residual": stats[:, 1].copy(),
+             "rejections": np.zeros(count, dtype=np.int64),
+             "discards": np.zeros(count, dtype=np.int64)}
+    steps = {}
+    for f in fields(StepStats):
+        if f.name in known:
+            steps[f.name] = known[f.name]
+        else:  # the fields the reference leaves at their defaults
+            if f.default is MISSING:
+                raise TypeError(f"StepStats.{f.name} has no default")  # pragma: no cover
+            steps[f.name] = np.array([f.default] * count)
+    return Result(np.array(times), list(table.names), _table_values(table, arrays), steps,
+                  None)
+
+
 def solve_monolithic(case: ReferenceCase, settings: MonolithicSettings | None = None,
                      model: ModalModel | None = None, output_dir=None, write_mat: bool = True):
     """Run the monolithic modal reference for ``case``.
@@ -411,7 +691,17 @@ def solve_monolithic(case: ReferenceCase, settings: MonolithicSettings | None = 
 
     model = model if model is not None else load_model(case)
     solver = MonolithicSolver(case, model, settings)
-    snapshots, stats, totals = solver.run()
     table = OutputTable(case)
-    result = write_results(table, snapshots, stats, output_dir, write_mat)
+    kernels = compiled_kernels()
+    if kernels is not None and solver.compiled_inputs() is not None:
+        arrays, raw, totals = solver.compiled_arrays(kernels)
+        snapshots: Sequence[Snapshot] = SnapshotRows(arrays)
+        if output_dir is None:  # no files: the Result from the arrays at once
+            result = _result_of(table, arrays, raw)
+        else:
+            result = write_results(table, snapshots, solver._step_stats(raw), output_dir,
+                                   write_mat)
+    else:
+        snapshots, stats, totals = solver.run_numpy()
+        result = write_results(table, snapshots, stats, output_dir, write_mat)
     return ReferenceRun("monolithic", result, snapshots, table.skipped, totals, table)
