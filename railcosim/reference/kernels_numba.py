@@ -265,24 +265,34 @@ def _reductions(n, rows_re, rows_im, weight, q_re, q_im, p_re, p_im, v_re, v_im,
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _reductions2_r0(rows_re, rows_im, q_re, q_im, v_re, v_im, free, flex):
-    """:func:`_reductions` of r = 0 for two wheels (six stage points, the bogie): all the
-    sums of one r in one pass over the modes, the accumulators in registers (written out:
-    numba vectorises such a loop; about twice as fast as the general one)."""
+def _reductions2_r01(rows_re, rows_im, q_re, q_im, v_re, v_im, free, flex):
+    """:func:`_reductions` of r = 0 and 1 for two wheels (six stage points, the bogie): all
+    those sums in one pass over the modes, written out so that numba vectorises the loop with
+    the accumulators in registers (about three times as fast as the general loops)."""
     r0, r1, r2, r3, r4, r5 = (rows_re[0], rows_re[1], rows_re[2], rows_re[3], rows_re[4],
                               rows_re[5])
     i0, i1, i2, i3, i4, i5 = (rows_im[0], rows_im[1], rows_im[2], rows_im[3], rows_im[4],
                               rows_im[5])
-    vr, vi = v_re[0], v_im[0]
-    f0 = f1 = f2 = f3 = f4 = f5 = g00 = g01 = 0.0
-    g02 = g03 = g04 = g05 = g11 = g12 = g13 = g14 = 0.0
-    g15 = g22 = g23 = g24 = g25 = g33 = g34 = g35 = 0.0
-    g44 = g45 = g55 = 0.0
+    v0r, v0i = v_re[0], v_im[0]
+    v1r, v1i = v_re[1], v_im[1]
+    f0_0 = f0_1 = f0_2 = f0_3 = f0_4 = f0_5 = f1_0 = f1_1 = 0.0
+    f1_2 = f1_3 = f1_4 = f1_5 = g0_00 = g0_01 = g0_02 = g0_03 = 0.0
+    g0_04 = g0_05 = g0_11 = g0_12 = g0_13 = g0_14 = g0_15 = g0_22 = 0.0
+    g0_23 = g0_24 = g0_25 = g0_33 = g0_34 = g0_35 = g0_44 = g0_45 = 0.0
+    g0_55 = g1_00 = g1_01 = g1_02 = g1_03 = g1_04 = g1_05 = g1_11 = 0.0
+    g1_12 = g1_13 = g1_14 = g1_15 = g1_22 = g1_23 = g1_24 = g1_25 = 0.0
+    g1_33 = g1_34 = g1_35 = g1_44 = g1_45 = g1_55 = 0.0
     for k in range(q_re.size):
-        wr = vr[k]
-        wi = vi[k]
-        xr = q_re[k] * wr - q_im[k] * wi
-        xi = q_re[k] * wi + q_im[k] * wr
+        qr = q_re[k]
+        qi = q_im[k]
+        w0r = v0r[k]
+        w0i = v0i[k]
+        x0r = qr * w0r - qi * w0i
+        x0i = qr * w0i + qi * w0r
+        w1r = v1r[k]
+        w1i = v1i[k]
+        x1r = qr * w1r - qi * w1i
+        x1i = qr * w1i + qi * w1r
         a0r = r0[k]
         a0i = i0[k]
         a1r = r1[k]
@@ -295,205 +305,176 @@ def _reductions2_r0(rows_re, rows_im, q_re, q_im, v_re, v_im, free, flex):
         a4i = i4[k]
         a5r = r5[k]
         a5i = i5[k]
-        f0 += a0r * xr - a0i * xi
-        f1 += a1r * xr - a1i * xi
-        f2 += a2r * xr - a2i * xi
-        f3 += a3r * xr - a3i * xi
-        f4 += a4r * xr - a4i * xi
-        f5 += a5r * xr - a5i * xi
-        g00 += ((a0r * a0r - a0i * a0i) * wr
-                - (a0r * a0i + a0i * a0r) * wi)
-        g01 += ((a0r * a1r - a0i * a1i) * wr
-                - (a0r * a1i + a0i * a1r) * wi)
-        g02 += ((a0r * a2r - a0i * a2i) * wr
-                - (a0r * a2i + a0i * a2r) * wi)
-        g03 += ((a0r * a3r - a0i * a3i) * wr
-                - (a0r * a3i + a0i * a3r) * wi)
-        g04 += ((a0r * a4r - a0i * a4i) * wr
-                - (a0r * a4i + a0i * a4r) * wi)
-        g05 += ((a0r * a5r - a0i * a5i) * wr
-                - (a0r * a5i + a0i * a5r) * wi)
-        g11 += ((a1r * a1r - a1i * a1i) * wr
-                - (a1r * a1i + a1i * a1r) * wi)
-        g12 += ((a1r * a2r - a1i * a2i) * wr
-                - (a1r * a2i + a1i * a2r) * wi)
-        g13 += ((a1r * a3r - a1i * a3i) * wr
-                - (a1r * a3i + a1i * a3r) * wi)
-        g14 += ((a1r * a4r - a1i * a4i) * wr
-                - (a1r * a4i + a1i * a4r) * wi)
-        g15 += ((a1r * a5r - a1i * a5i) * wr
-                - (a1r * a5i + a1i * a5r) * wi)
-        g22 += ((a2r * a2r - a2i * a2i) * wr
-                - (a2r * a2i + a2i * a2r) * wi)
-        g23 += ((a2r * a3r - a2i * a3i) * wr
-                - (a2r * a3i + a2i * a3r) * wi)
-        g24 += ((a2r * a4r - a2i * a4i) * wr
-                - (a2r * a4i + a2i * a4r) * wi)
-        g25 += ((a2r * a5r - a2i * a5i) * wr
-                - (a2r * a5i + a2i * a5r) * wi)
-        g33 += ((a3r * a3r - a3i * a3i) * wr
-                - (a3r * a3i + a3i * a3r) * wi)
-        g34 += ((a3r * a4r - a3i * a4i) * wr
-                - (a3r * a4i + a3i * a4r) * wi)
-        g35 += ((a3r * a5r - a3i * a5i) * wr
-                - (a3r * a5i + a3i * a5r) * wi)
-        g44 += ((a4r * a4r - a4i * a4i) * wr
-                - (a4r * a4i + a4i * a4r) * wi)
-        g45 += ((a4r * a5r - a4i * a5i) * wr
-                - (a4r * a5i + a4i * a5r) * wi)
-        g55 += ((a5r * a5r - a5i * a5i) * wr
-                - (a5r * a5i + a5i * a5r) * wi)
-    free[0, 0] = f0
-    free[0, 1] = f1
-    free[0, 2] = f2
-    free[0, 3] = f3
-    free[0, 4] = f4
-    free[0, 5] = f5
-    flex[0, 0, 0] = g00
-    flex[0, 0, 1] = g01
-    flex[0, 0, 2] = g02
-    flex[0, 0, 3] = g03
-    flex[0, 0, 4] = g04
-    flex[0, 0, 5] = g05
-    flex[0, 1, 1] = g11
-    flex[0, 1, 2] = g12
-    flex[0, 1, 3] = g13
-    flex[0, 1, 4] = g14
-    flex[0, 1, 5] = g15
-    flex[0, 2, 2] = g22
-    flex[0, 2, 3] = g23
-    flex[0, 2, 4] = g24
-    flex[0, 2, 5] = g25
-    flex[0, 3, 3] = g33
-    flex[0, 3, 4] = g34
-    flex[0, 3, 5] = g35
-    flex[0, 4, 4] = g44
-    flex[0, 4, 5] = g45
-    flex[0, 5, 5] = g55
-
-
-@njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _reductions2_r1(rows_re, rows_im, q_re, q_im, v_re, v_im, free, flex):
-    """:func:`_reductions` of r = 1 for two wheels (see _reductions2_r0)."""
-    r0, r1, r2, r3, r4, r5 = (rows_re[0], rows_re[1], rows_re[2], rows_re[3], rows_re[4],
-                              rows_re[5])
-    i0, i1, i2, i3, i4, i5 = (rows_im[0], rows_im[1], rows_im[2], rows_im[3], rows_im[4],
-                              rows_im[5])
-    vr, vi = v_re[1], v_im[1]
-    f0 = f1 = f2 = f3 = f4 = f5 = g00 = g01 = 0.0
-    g02 = g03 = g04 = g05 = g11 = g12 = g13 = g14 = 0.0
-    g15 = g22 = g23 = g24 = g25 = g33 = g34 = g35 = 0.0
-    g44 = g45 = g55 = 0.0
-    for k in range(q_re.size):
-        wr = vr[k]
-        wi = vi[k]
-        xr = q_re[k] * wr - q_im[k] * wi
-        xi = q_re[k] * wi + q_im[k] * wr
-        a0r = r0[k]
-        a0i = i0[k]
-        a1r = r1[k]
-        a1i = i1[k]
-        a2r = r2[k]
-        a2i = i2[k]
-        a3r = r3[k]
-        a3i = i3[k]
-        a4r = r4[k]
-        a4i = i4[k]
-        a5r = r5[k]
-        a5i = i5[k]
-        f0 += a0r * xr - a0i * xi
-        f1 += a1r * xr - a1i * xi
-        f2 += a2r * xr - a2i * xi
-        f3 += a3r * xr - a3i * xi
-        f4 += a4r * xr - a4i * xi
-        f5 += a5r * xr - a5i * xi
-        g00 += ((a0r * a0r - a0i * a0i) * wr
-                - (a0r * a0i + a0i * a0r) * wi)
-        g01 += ((a0r * a1r - a0i * a1i) * wr
-                - (a0r * a1i + a0i * a1r) * wi)
-        g02 += ((a0r * a2r - a0i * a2i) * wr
-                - (a0r * a2i + a0i * a2r) * wi)
-        g03 += ((a0r * a3r - a0i * a3i) * wr
-                - (a0r * a3i + a0i * a3r) * wi)
-        g04 += ((a0r * a4r - a0i * a4i) * wr
-                - (a0r * a4i + a0i * a4r) * wi)
-        g05 += ((a0r * a5r - a0i * a5i) * wr
-                - (a0r * a5i + a0i * a5r) * wi)
-        g11 += ((a1r * a1r - a1i * a1i) * wr
-                - (a1r * a1i + a1i * a1r) * wi)
-        g12 += ((a1r * a2r - a1i * a2i) * wr
-                - (a1r * a2i + a1i * a2r) * wi)
-        g13 += ((a1r * a3r - a1i * a3i) * wr
-                - (a1r * a3i + a1i * a3r) * wi)
-        g14 += ((a1r * a4r - a1i * a4i) * wr
-                - (a1r * a4i + a1i * a4r) * wi)
-        g15 += ((a1r * a5r - a1i * a5i) * wr
-                - (a1r * a5i + a1i * a5r) * wi)
-        g22 += ((a2r * a2r - a2i * a2i) * wr
-                - (a2r * a2i + a2i * a2r) * wi)
-        g23 += ((a2r * a3r - a2i * a3i) * wr
-                - (a2r * a3i + a2i * a3r) * wi)
-        g24 += ((a2r * a4r - a2i * a4i) * wr
-                - (a2r * a4i + a2i * a4r) * wi)
-        g25 += ((a2r * a5r - a2i * a5i) * wr
-                - (a2r * a5i + a2i * a5r) * wi)
-        g33 += ((a3r * a3r - a3i * a3i) * wr
-                - (a3r * a3i + a3i * a3r) * wi)
-        g34 += ((a3r * a4r - a3i * a4i) * wr
-                - (a3r * a4i + a3i * a4r) * wi)
-        g35 += ((a3r * a5r - a3i * a5i) * wr
-                - (a3r * a5i + a3i * a5r) * wi)
-        g44 += ((a4r * a4r - a4i * a4i) * wr
-                - (a4r * a4i + a4i * a4r) * wi)
-        g45 += ((a4r * a5r - a4i * a5i) * wr
-                - (a4r * a5i + a4i * a5r) * wi)
-        g55 += ((a5r * a5r - a5i * a5i) * wr
-                - (a5r * a5i + a5i * a5r) * wi)
-    free[1, 0] = f0
-    free[1, 1] = f1
-    free[1, 2] = f2
-    free[1, 3] = f3
-    free[1, 4] = f4
-    free[1, 5] = f5
-    flex[1, 0, 0] = g00
-    flex[1, 0, 1] = g01
-    flex[1, 0, 2] = g02
-    flex[1, 0, 3] = g03
-    flex[1, 0, 4] = g04
-    flex[1, 0, 5] = g05
-    flex[1, 1, 1] = g11
-    flex[1, 1, 2] = g12
-    flex[1, 1, 3] = g13
-    flex[1, 1, 4] = g14
-    flex[1, 1, 5] = g15
-    flex[1, 2, 2] = g22
-    flex[1, 2, 3] = g23
-    flex[1, 2, 4] = g24
-    flex[1, 2, 5] = g25
-    flex[1, 3, 3] = g33
-    flex[1, 3, 4] = g34
-    flex[1, 3, 5] = g35
-    flex[1, 4, 4] = g44
-    flex[1, 4, 5] = g45
-    flex[1, 5, 5] = g55
+        f0_0 += a0r * x0r - a0i * x0i
+        f0_1 += a1r * x0r - a1i * x0i
+        f0_2 += a2r * x0r - a2i * x0i
+        f0_3 += a3r * x0r - a3i * x0i
+        f0_4 += a4r * x0r - a4i * x0i
+        f0_5 += a5r * x0r - a5i * x0i
+        f1_0 += a0r * x1r - a0i * x1i
+        f1_1 += a1r * x1r - a1i * x1i
+        f1_2 += a2r * x1r - a2i * x1i
+        f1_3 += a3r * x1r - a3i * x1i
+        f1_4 += a4r * x1r - a4i * x1i
+        f1_5 += a5r * x1r - a5i * x1i
+        tr = a0r * a0r - a0i * a0i
+        ti = a0r * a0i + a0i * a0r
+        g0_00 += tr * w0r - ti * w0i
+        g1_00 += tr * w1r - ti * w1i
+        tr = a0r * a1r - a0i * a1i
+        ti = a0r * a1i + a0i * a1r
+        g0_01 += tr * w0r - ti * w0i
+        g1_01 += tr * w1r - ti * w1i
+        tr = a0r * a2r - a0i * a2i
+        ti = a0r * a2i + a0i * a2r
+        g0_02 += tr * w0r - ti * w0i
+        g1_02 += tr * w1r - ti * w1i
+        tr = a0r * a3r - a0i * a3i
+        ti = a0r * a3i + a0i * a3r
+        g0_03 += tr * w0r - ti * w0i
+        g1_03 += tr * w1r - ti * w1i
+        tr = a0r * a4r - a0i * a4i
+        ti = a0r * a4i + a0i * a4r
+        g0_04 += tr * w0r - ti * w0i
+        g1_04 += tr * w1r - ti * w1i
+        tr = a0r * a5r - a0i * a5i
+        ti = a0r * a5i + a0i * a5r
+        g0_05 += tr * w0r - ti * w0i
+        g1_05 += tr * w1r - ti * w1i
+        tr = a1r * a1r - a1i * a1i
+        ti = a1r * a1i + a1i * a1r
+        g0_11 += tr * w0r - ti * w0i
+        g1_11 += tr * w1r - ti * w1i
+        tr = a1r * a2r - a1i * a2i
+        ti = a1r * a2i + a1i * a2r
+        g0_12 += tr * w0r - ti * w0i
+        g1_12 += tr * w1r - ti * w1i
+        tr = a1r * a3r - a1i * a3i
+        ti = a1r * a3i + a1i * a3r
+        g0_13 += tr * w0r - ti * w0i
+        g1_13 += tr * w1r - ti * w1i
+        tr = a1r * a4r - a1i * a4i
+        ti = a1r * a4i + a1i * a4r
+        g0_14 += tr * w0r - ti * w0i
+        g1_14 += tr * w1r - ti * w1i
+        tr = a1r * a5r - a1i * a5i
+        ti = a1r * a5i + a1i * a5r
+        g0_15 += tr * w0r - ti * w0i
+        g1_15 += tr * w1r - ti * w1i
+        tr = a2r * a2r - a2i * a2i
+        ti = a2r * a2i + a2i * a2r
+        g0_22 += tr * w0r - ti * w0i
+        g1_22 += tr * w1r - ti * w1i
+        tr = a2r * a3r - a2i * a3i
+        ti = a2r * a3i + a2i * a3r
+        g0_23 += tr * w0r - ti * w0i
+        g1_23 += tr * w1r - ti * w1i
+        tr = a2r * a4r - a2i * a4i
+        ti = a2r * a4i + a2i * a4r
+        g0_24 += tr * w0r - ti * w0i
+        g1_24 += tr * w1r - ti * w1i
+        tr = a2r * a5r - a2i * a5i
+        ti = a2r * a5i + a2i * a5r
+        g0_25 += tr * w0r - ti * w0i
+        g1_25 += tr * w1r - ti * w1i
+        tr = a3r * a3r - a3i * a3i
+        ti = a3r * a3i + a3i * a3r
+        g0_33 += tr * w0r - ti * w0i
+        g1_33 += tr * w1r - ti * w1i
+        tr = a3r * a4r - a3i * a4i
+        ti = a3r * a4i + a3i * a4r
+        g0_34 += tr * w0r - ti * w0i
+        g1_34 += tr * w1r - ti * w1i
+        tr = a3r * a5r - a3i * a5i
+        ti = a3r * a5i + a3i * a5r
+        g0_35 += tr * w0r - ti * w0i
+        g1_35 += tr * w1r - ti * w1i
+        tr = a4r * a4r - a4i * a4i
+        ti = a4r * a4i + a4i * a4r
+        g0_44 += tr * w0r - ti * w0i
+        g1_44 += tr * w1r - ti * w1i
+        tr = a4r * a5r - a4i * a5i
+        ti = a4r * a5i + a4i * a5r
+        g0_45 += tr * w0r - ti * w0i
+        g1_45 += tr * w1r - ti * w1i
+        tr = a5r * a5r - a5i * a5i
+        ti = a5r * a5i + a5i * a5r
+        g0_55 += tr * w0r - ti * w0i
+        g1_55 += tr * w1r - ti * w1i
+    free[0, 0] = f0_0
+    free[0, 1] = f0_1
+    free[0, 2] = f0_2
+    free[0, 3] = f0_3
+    free[0, 4] = f0_4
+    free[0, 5] = f0_5
+    flex[0, 0, 0] = g0_00
+    flex[0, 0, 1] = g0_01
+    flex[0, 0, 2] = g0_02
+    flex[0, 0, 3] = g0_03
+    flex[0, 0, 4] = g0_04
+    flex[0, 0, 5] = g0_05
+    flex[0, 1, 1] = g0_11
+    flex[0, 1, 2] = g0_12
+    flex[0, 1, 3] = g0_13
+    flex[0, 1, 4] = g0_14
+    flex[0, 1, 5] = g0_15
+    flex[0, 2, 2] = g0_22
+    flex[0, 2, 3] = g0_23
+    flex[0, 2, 4] = g0_24
+    flex[0, 2, 5] = g0_25
+    flex[0, 3, 3] = g0_33
+    flex[0, 3, 4] = g0_34
+    flex[0, 3, 5] = g0_35
+    flex[0, 4, 4] = g0_44
+    flex[0, 4, 5] = g0_45
+    flex[0, 5, 5] = g0_55
+    free[1, 0] = f1_0
+    free[1, 1] = f1_1
+    free[1, 2] = f1_2
+    free[1, 3] = f1_3
+    free[1, 4] = f1_4
+    free[1, 5] = f1_5
+    flex[1, 0, 0] = g1_00
+    flex[1, 0, 1] = g1_01
+    flex[1, 0, 2] = g1_02
+    flex[1, 0, 3] = g1_03
+    flex[1, 0, 4] = g1_04
+    flex[1, 0, 5] = g1_05
+    flex[1, 1, 1] = g1_11
+    flex[1, 1, 2] = g1_12
+    flex[1, 1, 3] = g1_13
+    flex[1, 1, 4] = g1_14
+    flex[1, 1, 5] = g1_15
+    flex[1, 2, 2] = g1_22
+    flex[1, 2, 3] = g1_23
+    flex[1, 2, 4] = g1_24
+    flex[1, 2, 5] = g1_25
+    flex[1, 3, 3] = g1_33
+    flex[1, 3, 4] = g1_34
+    flex[1, 3, 5] = g1_35
+    flex[1, 4, 4] = g1_44
+    flex[1, 4, 5] = g1_45
+    flex[1, 5, 5] = g1_55
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
 def _reductions2_r2(rows_re, rows_im, q_re, q_im, v_re, v_im, free, flex):
-    """:func:`_reductions` of r = 2 for two wheels (same-stage pairs only; see
-    _reductions2_r0)."""
+    """:func:`_reductions` of r = 2 for two wheels (same-stage pairs; see
+    _reductions2_r01)."""
     r0, r1, r2, r3, r4, r5 = (rows_re[0], rows_re[1], rows_re[2], rows_re[3], rows_re[4],
                               rows_re[5])
     i0, i1, i2, i3, i4, i5 = (rows_im[0], rows_im[1], rows_im[2], rows_im[3], rows_im[4],
                               rows_im[5])
-    vr, vi = v_re[2], v_im[2]
-    f0 = f1 = f2 = f3 = f4 = f5 = g00 = g01 = 0.0
-    g11 = g22 = g23 = g33 = g44 = g45 = g55 = 0.0
+    v2r, v2i = v_re[2], v_im[2]
+    f2_0 = f2_1 = f2_2 = f2_3 = f2_4 = f2_5 = g2_00 = g2_01 = 0.0
+    g2_11 = g2_22 = g2_23 = g2_33 = g2_44 = g2_45 = g2_55 = 0.0
     for k in range(q_re.size):
-        wr = vr[k]
-        wi = vi[k]
-        xr = q_re[k] * wr - q_im[k] * wi
-        xi = q_re[k] * wi + q_im[k] * wr
+        qr = q_re[k]
+        qi = q_im[k]
+        w2r = v2r[k]
+        w2i = v2i[k]
+        x2r = qr * w2r - qi * w2i
+        x2i = qr * w2i + qi * w2r
         a0r = r0[k]
         a0i = i0[k]
         a1r = r1[k]
@@ -506,45 +487,54 @@ def _reductions2_r2(rows_re, rows_im, q_re, q_im, v_re, v_im, free, flex):
         a4i = i4[k]
         a5r = r5[k]
         a5i = i5[k]
-        f0 += a0r * xr - a0i * xi
-        f1 += a1r * xr - a1i * xi
-        f2 += a2r * xr - a2i * xi
-        f3 += a3r * xr - a3i * xi
-        f4 += a4r * xr - a4i * xi
-        f5 += a5r * xr - a5i * xi
-        g00 += ((a0r * a0r - a0i * a0i) * wr
-                - (a0r * a0i + a0i * a0r) * wi)
-        g01 += ((a0r * a1r - a0i * a1i) * wr
-                - (a0r * a1i + a0i * a1r) * wi)
-        g11 += ((a1r * a1r - a1i * a1i) * wr
-                - (a1r * a1i + a1i * a1r) * wi)
-        g22 += ((a2r * a2r - a2i * a2i) * wr
-                - (a2r * a2i + a2i * a2r) * wi)
-        g23 += ((a2r * a3r - a2i * a3i) * wr
-                - (a2r * a3i + a2i * a3r) * wi)
-        g33 += ((a3r * a3r - a3i * a3i) * wr
-                - (a3r * a3i + a3i * a3r) * wi)
-        g44 += ((a4r * a4r - a4i * a4i) * wr
-                - (a4r * a4i + a4i * a4r) * wi)
-        g45 += ((a4r * a5r - a4i * a5i) * wr
-                - (a4r * a5i + a4i * a5r) * wi)
-        g55 += ((a5r * a5r - a5i * a5i) * wr
-                - (a5r * a5i + a5i * a5r) * wi)
-    free[2, 0] = f0
-    free[2, 1] = f1
-    free[2, 2] = f2
-    free[2, 3] = f3
-    free[2, 4] = f4
-    free[2, 5] = f5
-    flex[2, 0, 0] = g00
-    flex[2, 0, 1] = g01
-    flex[2, 1, 1] = g11
-    flex[2, 2, 2] = g22
-    flex[2, 2, 3] = g23
-    flex[2, 3, 3] = g33
-    flex[2, 4, 4] = g44
-    flex[2, 4, 5] = g45
-    flex[2, 5, 5] = g55
+        f2_0 += a0r * x2r - a0i * x2i
+        f2_1 += a1r * x2r - a1i * x2i
+        f2_2 += a2r * x2r - a2i * x2i
+        f2_3 += a3r * x2r - a3i * x2i
+        f2_4 += a4r * x2r - a4i * x2i
+        f2_5 += a5r * x2r - a5i * x2i
+        tr = a0r * a0r - a0i * a0i
+        ti = a0r * a0i + a0i * a0r
+        g2_00 += tr * w2r - ti * w2i
+        tr = a0r * a1r - a0i * a1i
+        ti = a0r * a1i + a0i * a1r
+        g2_01 += tr * w2r - ti * w2i
+        tr = a1r * a1r - a1i * a1i
+        ti = a1r * a1i + a1i * a1r
+        g2_11 += tr * w2r - ti * w2i
+        tr = a2r * a2r - a2i * a2i
+        ti = a2r * a2i + a2i * a2r
+        g2_22 += tr * w2r - ti * w2i
+        tr = a2r * a3r - a2i * a3i
+        ti = a2r * a3i + a2i * a3r
+        g2_23 += tr * w2r - ti * w2i
+        tr = a3r * a3r - a3i * a3i
+        ti = a3r * a3i + a3i * a3r
+        g2_33 += tr * w2r - ti * w2i
+        tr = a4r * a4r - a4i * a4i
+        ti = a4r * a4i + a4i * a4r
+        g2_44 += tr * w2r - ti * w2i
+        tr = a4r * a5r - a4i * a5i
+        ti = a4r * a5i + a4i * a5r
+        g2_45 += tr * w2r - ti * w2i
+        tr = a5r * a5r - a5i * a5i
+        ti = a5r * a5i + a5i * a5r
+        g2_55 += tr * w2r - ti * w2i
+    free[2, 0] = f2_0
+    free[2, 1] = f2_1
+    free[2, 2] = f2_2
+    free[2, 3] = f2_3
+    free[2, 4] = f2_4
+    free[2, 5] = f2_5
+    flex[2, 0, 0] = g2_00
+    flex[2, 0, 1] = g2_01
+    flex[2, 1, 1] = g2_11
+    flex[2, 2, 2] = g2_22
+    flex[2, 2, 3] = g2_23
+    flex[2, 3, 3] = g2_33
+    flex[2, 4, 4] = g2_44
+    flex[2, 4, 5] = g2_45
+    flex[2, 5, 5] = g2_55
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
@@ -594,16 +584,18 @@ def _modal_rates(lam_re, lam_im, weight, q_re, q_im, rows_re, rows_im, dx_re, dx
     Re(w (rows qdot + v rows_dx q)) into rate."""
     n = force.size
     m = q_re.size
+    # simple loops of one output each (vectorised)
     for k in range(m):
-        gr = 0.0
-        for i in range(n):
-            gr += rows_re[i, k] * force[i]
-        qd_re[k] = lam_re[k] * q_re[k] - lam_im[k] * q_im[k] + gr
+        qd_re[k] = lam_re[k] * q_re[k] - lam_im[k] * q_im[k]
     for k in range(m):
-        gi = 0.0
-        for i in range(n):
-            gi += rows_im[i, k] * force[i]
-        qd_im[k] = lam_re[k] * q_im[k] + lam_im[k] * q_re[k] + gi
+        qd_im[k] = lam_re[k] * q_im[k] + lam_im[k] * q_re[k]
+    for i in range(n):
+        f = force[i]
+        row_re, row_im = rows_re[i], rows_im[i]
+        for k in range(m):
+            qd_re[k] += row_re[k] * f
+        for k in range(m):
+            qd_im[k] += row_im[k] * f
     for i in range(n):
         d = 0.0
         r = 0.0
@@ -621,16 +613,19 @@ def _modal_accelerations(lam_re, lam_im, qd_re, qd_im, rows_re, rows_im, dx_re, 
                          force_rate, speed, qdd_re, qdd_im):
     """qddot = lambda qdot + sum_i (rows_i Fdot_i + v rows_dx_i F_i)."""
     n = force.size
-    for k in range(qd_re.size):
-        gr = 0.0
-        for i in range(n):
-            gr += rows_re[i, k] * force_rate[i] + speed * dx_re[i, k] * force[i]
-        qdd_re[k] = lam_re[k] * qd_re[k] - lam_im[k] * qd_im[k] + gr
-    for k in range(qd_re.size):
-        gi = 0.0
-        for i in range(n):
-            gi += rows_im[i, k] * force_rate[i] + speed * dx_im[i, k] * force[i]
-        qdd_im[k] = lam_re[k] * qd_im[k] + lam_im[k] * qd_re[k] + gi
+    m = qd_re.size
+    for k in range(m):
+        qdd_re[k] = lam_re[k] * qd_re[k] - lam_im[k] * qd_im[k]
+    for k in range(m):
+        qdd_im[k] = lam_re[k] * qd_im[k] + lam_im[k] * qd_re[k]
+    for i in range(n):
+        a = force_rate[i]
+        b = speed * force[i]
+        row_re, row_im, rdx_re, rdx_im = rows_re[i], rows_im[i], dx_re[i], dx_im[i]
+        for k in range(m):
+            qdd_re[k] += row_re[k] * a + rdx_re[k] * b
+        for k in range(m):
+            qdd_im[k] += row_im[k] * a + rdx_im[k] * b
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
@@ -891,10 +886,8 @@ def run(times, breaks, max_step, tolerance, max_iterations, q_re, q_im, y, force
                 _rows(sh_re, sh_im, dofs, nw, rows_re, rows_im)
                 _stage_factors(h, lam_re, lam_im, weight, a1, c2, d3, p_re, p_im, v_re, v_im)
                 if n == 2:
-                    _reductions2_r0(rows_re, rows_im, q_re, q_im, v_re, v_im, sums_free,
-                                    sums_flex)
-                    _reductions2_r1(rows_re, rows_im, q_re, q_im, v_re, v_im, sums_free,
-                                    sums_flex)
+                    _reductions2_r01(rows_re, rows_im, q_re, q_im, v_re, v_im, sums_free,
+                                     sums_flex)
                     _reductions2_r2(rows_re, rows_im, q_re, q_im, v_re, v_im, sums_free,
                                     sums_flex)
                 else:
