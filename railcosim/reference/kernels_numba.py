@@ -197,8 +197,9 @@ def _stage_factors(h, lam_re, lam_im, weight, a1, c2, d3, p_re, p_im, v_re, v_im
             outi[k] = weight[k] * pi[k]
 
 
-_SLOTS = 8
-"""Step sizes whose vehicle stage inverse the run keeps (most steps repeat one of a few)."""
+_SLOTS = 32
+"""Step sizes whose vehicle stage inverse the run keeps: the steps repeat a few sizes (on the
+paper case 145 distinct ones in 4,886 steps; 32 slots serve 95 % of the steps)."""
 
 _CHUNK = 256
 """Modes per block of the step's reductions (their operands stay in the L1 cache)."""
@@ -596,6 +597,25 @@ def _modal_rates(lam_re, lam_im, weight, q_re, q_im, rows_re, rows_im, dx_re, dx
             qd_re[k] += row_re[k] * f
         for k in range(m):
             qd_im[k] += row_im[k] * f
+    if n == 2:  # both wheels in one pass
+        r0r, r0i, r1r, r1i = rows_re[0], rows_im[0], rows_re[1], rows_im[1]
+        x0r, x0i, x1r, x1i = dx_re[0], dx_im[0], dx_re[1], dx_im[1]
+        d0 = d1 = e0 = e1 = 0.0
+        for k in range(m):
+            w = weight[k]
+            qr = q_re[k]
+            qi = q_im[k]
+            pr = qd_re[k]
+            pi = qd_im[k]
+            d0 += w * (r0r[k] * qr - r0i[k] * qi)
+            d1 += w * (r1r[k] * qr - r1i[k] * qi)
+            e0 += w * (r0r[k] * pr - r0i[k] * pi + speed * (x0r[k] * qr - x0i[k] * qi))
+            e1 += w * (r1r[k] * pr - r1i[k] * pi + speed * (x1r[k] * qr - x1i[k] * qi))
+        deflection[0] = d0
+        deflection[1] = d1
+        rate[0] = e0
+        rate[1] = e1
+        return
     for i in range(n):
         d = 0.0
         r = 0.0
@@ -630,7 +650,25 @@ def _modal_accelerations(lam_re, lam_im, qd_re, qd_im, rows_re, rows_im, dx_re, 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
 def _shape_values(sh_re, sh_im, q_re, q_im, qd_re, qd_im, qdd_re, qdd_im, out):
-    """Re(shape q), Re(shape qdot), Re(shape qddot) of each (weighted) probe shape."""
+    """Re(shape q), Re(shape qdot), Re(shape qddot) of each (weighted) probe shape (two
+    shapes, the usual count, in one pass)."""
+    if sh_re.shape[0] == 2:
+        ar, ai, br, bi = sh_re[0], sh_im[0], sh_re[1], sh_im[1]
+        a0 = a1 = a2 = b0 = b1 = b2 = 0.0
+        for k in range(q_re.size):
+            a0 += ar[k] * q_re[k] - ai[k] * q_im[k]
+            a1 += ar[k] * qd_re[k] - ai[k] * qd_im[k]
+            a2 += ar[k] * qdd_re[k] - ai[k] * qdd_im[k]
+            b0 += br[k] * q_re[k] - bi[k] * q_im[k]
+            b1 += br[k] * qd_re[k] - bi[k] * qd_im[k]
+            b2 += br[k] * qdd_re[k] - bi[k] * qdd_im[k]
+        out[0, 0] = a0
+        out[0, 1] = a1
+        out[0, 2] = a2
+        out[1, 0] = b0
+        out[1, 1] = b1
+        out[1, 2] = b2
+        return
     for p in range(sh_re.shape[0]):
         a = 0.0
         b = 0.0
@@ -854,6 +892,11 @@ def run(times, breaks, max_step, tolerance, max_iterations, q_re, q_im, y, force
     next_slot = 0
     start = np.empty(size)
     unforced = np.empty(size)
+    free = np.empty(points)
+    compliance = np.empty((points, points))
+    current = np.empty(points)
+    jmat = np.empty((points, points))
+    resid = np.empty((points, 1))
     for k in range(1, times.size):
         t_a = times[k - 1]
         t_b = times[k]
@@ -958,8 +1001,6 @@ def run(times, breaks, max_step, tolerance, max_iterations, q_re, q_im, y, force
                         value += inverse[r, c] * start[c]
                     unforced[r] = value
                 # Newton iteration on the stage forces (solve_contact_forces)
-                free = np.empty(points)
-                compliance = np.empty((points, points))
                 for s in range(3):
                     for i in range(n):
                         a = s * n + i
@@ -970,7 +1011,6 @@ def run(times, breaks, max_step, tolerance, max_iterations, q_re, q_im, y, force
                         free[a] = unforced[wheel] - free_rail[a] - irr
                         for b in range(points):
                             compliance[a, b] = forced[wheel, b] - flex[a, b]
-                current = np.empty(points)
                 for s in range(3):
                     for i in range(n):
                         current[s * n + i] = max(guess[s, i], 0.0)
@@ -979,16 +1019,15 @@ def run(times, breaks, max_step, tolerance, max_iterations, q_re, q_im, y, force
                 its = 0
                 for it in range(1, max_iterations + 1):
                     its = it
-                    jmat = np.empty((points, points))
-                    resid = np.empty((points, 1))
                     for a in range(points):
                         c = free[a]
                         for b in range(points):
                             c += compliance[a, b] * current[b]
                         cp = max(c, 0.0)
                         ch = hertz[a % n]
-                        resid[a, 0] = current[a] - ch * cp ** 1.5
-                        tangent = 1.5 * ch * math.sqrt(cp)
+                        root = math.sqrt(cp)
+                        resid[a, 0] = current[a] - ch * cp * root
+                        tangent = 1.5 * ch * root
                         for b in range(points):
                             jmat[a, b] = (1.0 if a == b else 0.0) - tangent * compliance[a, b]
                     correction, ok = _solve(jmat, resid)
