@@ -54,7 +54,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
-from typing import Any, overload
+from typing import Any, cast, overload
 
 import numpy as np
 from railcosim_fmus.common.errors import ParameterError, SolverError
@@ -603,9 +603,6 @@ class SnapshotRows(Sequence[Snapshot]):
     """The compiled run's outputs as a sequence of :class:`Snapshot` (made on access: a run
     has thousands, and creating them all costs more than the run)."""
 
-    _KEYS = ("x", "force", "compression", "rail_deflection", "irregularity", "rail_vz",
-             "positions", "velocities", "accelerations")
-
     def __init__(self, arrays: dict[str, np.ndarray]) -> None:
         self.arrays = arrays
 
@@ -624,7 +621,12 @@ class SnapshotRows(Sequence[Snapshot]):
         k = range(len(self))[index]  # IndexError as a list's
         a = self.arrays
         probes = a["probes"][k].tolist()
-        return Snapshot(float(a["time"][k]), *(a[key][k] for key in self._KEYS),
+        return Snapshot(time=float(a["time"][k]), x=a["x"][k], force=a["force"][k],
+                        compression=a["compression"][k],
+                        rail_deflection=a["rail_deflection"][k],
+                        irregularity=a["irregularity"][k], rail_vz=a["rail_vz"][k],
+                        positions=a["positions"][k], velocities=a["velocities"][k],
+                        accelerations=a["accelerations"][k],
                         probes={g: tuple(v) for g, v in zip(PROBE_GROUPS, probes, strict=True)})
 
 
@@ -704,4 +706,7 @@ def solve_monolithic(case: ReferenceCase, settings: MonolithicSettings | None = 
     else:
         snapshots, stats, totals = solver.run_numpy()
         result = write_results(table, snapshots, stats, output_dir, write_mat)
-    return ReferenceRun("monolithic", result, snapshots, table.skipped, totals, table)
+    # ReferenceRun.snapshots is annotated list; a SnapshotRows is a read-only Sequence of them
+    # (all ReferenceRun does with it is iterate, in table.series)
+    return ReferenceRun("monolithic", result, cast(list, snapshots), table.skipped, totals,
+                        table)
