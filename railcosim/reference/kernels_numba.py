@@ -159,8 +159,8 @@ def _rows(sh_re, sh_im, dofs, nw, rows_re, rows_im):
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _stage_factors(h, lam_re, lam_im, weight, a1, c2, d3, p_re, p_im, v_re, v_im):
-    """Per mode: P_r = z^r / D(z) (r = 0, 1, 2; z = h lambda) into p, weight P_r into v.
+def _stage_factors(h, lam_re, lam_im, a1, c2, d3, p_re, p_im):
+    """Per mode: P_r = z^r / D(z) (r = 0, 1, 2; z = h lambda) into p.
     (Loops of few arrays each: numba cannot tell that arrays do not overlap, and the
     vectoriser checks only a few pairs of them at run time.)"""
     m = lam_re.size
@@ -188,13 +188,6 @@ def _stage_factors(h, lam_re, lam_im, weight, a1, c2, d3, p_re, p_im, v_re, v_im
             zr = h * lam_re[k]
             zi = h * lam_im[k]
             outi[k] = zr * pi[k] + zi * pr[k]
-    for r in range(3):
-        pr, pi = p_re[r], p_im[r]
-        outr, outi = v_re[r], v_im[r]
-        for k in range(m):
-            outr[k] = weight[k] * pr[k]
-        for k in range(m):
-            outi[k] = weight[k] * pi[k]
 
 
 _SLOTS = 32
@@ -209,7 +202,8 @@ _CHUNK = 256
 def _reductions(n, rows_re, rows_im, weight, q_re, q_im, p_re, p_im, v_re, v_im, free, flex):
     """Over the modes, for the stage points a, b (a = k n + i):
     free[r, a] = Re sum w row_a q P_r and flex[r, a, b] = Re sum w row_a row_b P_r (b >= a;
-    r = 2 only for points of the same stage), in blocks of _CHUNK modes."""
+    r = 2 only for points of the same stage), in blocks of _CHUNK modes; v = weight P (the
+    general loops, for other than two wheels)."""
     points = rows_re.shape[0]
     m = rows_re.shape[1]
     free[:] = 0.0
@@ -266,16 +260,17 @@ def _reductions(n, rows_re, rows_im, weight, q_re, q_im, p_re, p_im, v_re, v_im,
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _reductions2_r01(rows_re, rows_im, q_re, q_im, v_re, v_im, free, flex):
+def _reductions2_r01(rows_re, rows_im, q_re, q_im, weight, p_re, p_im, free, flex):
     """:func:`_reductions` of r = 0 and 1 for two wheels (six stage points, the bogie): all
     those sums in one pass over the modes, written out so that numba vectorises the loop with
-    the accumulators in registers (about three times as fast as the general loops)."""
+    the accumulators in registers (about three times as fast as the general loops); the
+    weights applied in the loop (no weighted copy of P: less memory per step)."""
     r0, r1, r2, r3, r4, r5 = (rows_re[0], rows_re[1], rows_re[2], rows_re[3], rows_re[4],
                               rows_re[5])
     i0, i1, i2, i3, i4, i5 = (rows_im[0], rows_im[1], rows_im[2], rows_im[3], rows_im[4],
                               rows_im[5])
-    v0r, v0i = v_re[0], v_im[0]
-    v1r, v1i = v_re[1], v_im[1]
+    v0r, v0i = p_re[0], p_im[0]
+    v1r, v1i = p_re[1], p_im[1]
     f0_0 = f0_1 = f0_2 = f0_3 = f0_4 = f0_5 = f1_0 = f1_1 = 0.0
     f1_2 = f1_3 = f1_4 = f1_5 = g0_00 = g0_01 = g0_02 = g0_03 = 0.0
     g0_04 = g0_05 = g0_11 = g0_12 = g0_13 = g0_14 = g0_15 = g0_22 = 0.0
@@ -284,14 +279,15 @@ def _reductions2_r01(rows_re, rows_im, q_re, q_im, v_re, v_im, free, flex):
     g1_12 = g1_13 = g1_14 = g1_15 = g1_22 = g1_23 = g1_24 = g1_25 = 0.0
     g1_33 = g1_34 = g1_35 = g1_44 = g1_45 = g1_55 = 0.0
     for k in range(q_re.size):
+        wk = weight[k]
         qr = q_re[k]
         qi = q_im[k]
-        w0r = v0r[k]
-        w0i = v0i[k]
+        w0r = wk * v0r[k]
+        w0i = wk * v0i[k]
         x0r = qr * w0r - qi * w0i
         x0i = qr * w0i + qi * w0r
-        w1r = v1r[k]
-        w1i = v1i[k]
+        w1r = wk * v1r[k]
+        w1i = wk * v1i[k]
         x1r = qr * w1r - qi * w1i
         x1i = qr * w1i + qi * w1r
         a0r = r0[k]
@@ -459,21 +455,22 @@ def _reductions2_r01(rows_re, rows_im, q_re, q_im, v_re, v_im, free, flex):
 
 
 @njit(cache=True, fastmath=_FAST, error_model="numpy")
-def _reductions2_r2(rows_re, rows_im, q_re, q_im, v_re, v_im, free, flex):
+def _reductions2_r2(rows_re, rows_im, q_re, q_im, weight, p_re, p_im, free, flex):
     """:func:`_reductions` of r = 2 for two wheels (same-stage pairs; see
     _reductions2_r01)."""
     r0, r1, r2, r3, r4, r5 = (rows_re[0], rows_re[1], rows_re[2], rows_re[3], rows_re[4],
                               rows_re[5])
     i0, i1, i2, i3, i4, i5 = (rows_im[0], rows_im[1], rows_im[2], rows_im[3], rows_im[4],
                               rows_im[5])
-    v2r, v2i = v_re[2], v_im[2]
+    v2r, v2i = p_re[2], p_im[2]
     f2_0 = f2_1 = f2_2 = f2_3 = f2_4 = f2_5 = g2_00 = g2_01 = 0.0
     g2_11 = g2_22 = g2_23 = g2_33 = g2_44 = g2_45 = g2_55 = 0.0
     for k in range(q_re.size):
+        wk = weight[k]
         qr = q_re[k]
         qi = q_im[k]
-        w2r = v2r[k]
-        w2i = v2i[k]
+        w2r = wk * v2r[k]
+        w2i = wk * v2i[k]
         x2r = qr * w2r - qi * w2i
         x2i = qr * w2i + qi * w2r
         a0r = r0[k]
@@ -927,13 +924,17 @@ def run(times, breaks, max_step, tolerance, max_iterations, q_re, q_im, y, force
                         x[s * n + i] = x10 + speed * (ts - t0) + offsets[i]
                 _locate(rail_x, rail_phi, x, dofs, nw, dnw)
                 _rows(sh_re, sh_im, dofs, nw, rows_re, rows_im)
-                _stage_factors(h, lam_re, lam_im, weight, a1, c2, d3, p_re, p_im, v_re, v_im)
+                _stage_factors(h, lam_re, lam_im, a1, c2, d3, p_re, p_im)
                 if n == 2:
-                    _reductions2_r01(rows_re, rows_im, q_re, q_im, v_re, v_im, sums_free,
-                                     sums_flex)
-                    _reductions2_r2(rows_re, rows_im, q_re, q_im, v_re, v_im, sums_free,
+                    _reductions2_r01(rows_re, rows_im, q_re, q_im, weight, p_re, p_im,
+                                     sums_free, sums_flex)
+                    _reductions2_r2(rows_re, rows_im, q_re, q_im, weight, p_re, p_im, sums_free,
                                     sums_flex)
                 else:
+                    for r in range(3):
+                        for kk in range(m):
+                            v_re[r, kk] = weight[kk] * p_re[r, kk]
+                            v_im[r, kk] = weight[kk] * p_im[r, kk]
                     _reductions(n, rows_re, rows_im, weight, q_re, q_im, p_re, p_im, v_re,
                                 v_im, sums_free, sums_flex)
                 for a in range(points):
