@@ -2,10 +2,16 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 from shared_runs import file_lock, shared_folder
+
+# The monolithic reference runs its numpy path in the tests (subprocesses inherit it): the
+# compiled kernel's cold compilation takes 20-75 s, paid once by the tests that check the
+# compiled run against the numpy one (tests/test_reference_compiled.py, marked slow)
+os.environ.setdefault("RAILCOSIM_REFERENCE_KERNEL", "numpy")
 
 
 @pytest.fixture(scope="session")

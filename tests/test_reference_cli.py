@@ -65,3 +65,9 @@ def test_reference_command_reports_problems(reference_study, tmp_path):
     assert "bogus_stiffness" in result.output and "Traceback" not in result.output
     result = CliRunner().invoke(main, ["reference", str(bad), "--method", "fast"])
     assert result.exit_code == 2
+    # --kernel belongs to the monolithic method only
+    good = reference_study.case_file("default", 1e-4, stop_time=0.02)
+    result = CliRunner().invoke(main, ["reference", str(good), "--method", "unreduced",
+                                       "--kernel", "numpy"])
+    assert result.exit_code == 2
+    assert "--kernel numpy: only for --method monolithic" in result.output

@@ -15,7 +15,7 @@ import math
 
 import numpy as np
 import pytest
-from railcosim_fmus.common.errors import SolverError
+from railcosim_fmus.common.errors import ParameterError, SolverError
 from railcosim_fmus.vehicle.contact import LinearisedHertzLaw
 from railcosim_fmus.vehicle.model import build_model
 from railcosim_fmus.vehicle.parameters import x2000_parameters
@@ -120,8 +120,8 @@ def test_solve_monolithic_result_equals_the_recorders(kernels, ci_track):
     times, values, every step field; the snapshots are the arrays' rows."""
     _, params, _, model = ci_track("stiff")
     case = _case(params, stop_time=0.002)
-    run = solve_monolithic(case, MonolithicSettings(max_step=1e-4), model=model,
-                           write_mat=False)
+    run = solve_monolithic(case, MonolithicSettings(max_step=1e-4, kernel="compiled"),
+                           model=model, write_mat=False)
     assert isinstance(run.snapshots, SnapshotRows)
     solver = MonolithicSolver(case, model, MonolithicSettings(max_step=1e-4))
     arrays, raw, _ = solver.compiled_arrays(kernels)
@@ -147,8 +147,8 @@ def test_numba_off_runs_the_numpy_path(monkeypatch, ci_track):
     assert compiled_kernels() is None
     _, params, _, model = ci_track("stiff")
     case = _case(params, stop_time=0.001)
-    run = solve_monolithic(case, MonolithicSettings(max_step=1e-4), model=model,
-                           write_mat=False)
+    run = solve_monolithic(case, MonolithicSettings(max_step=1e-4, kernel="auto"),
+                           model=model, write_mat=False)
     snapshots, _, _ = MonolithicSolver(case, model, MonolithicSettings(max_step=1e-4)
                                        ).run_numpy()
     assert isinstance(run.snapshots, list)
@@ -208,3 +208,23 @@ def test_rational_stage_operator_is_the_radau_one():
         worst = max(worst, np.abs(operator - expected).max() / np.abs(expected).max(),
                     np.abs(free - expected_free).max() / np.abs(expected_free).max())
     assert worst <= 1e-13, worst
+
+
+def test_kernel_setting_is_checked_and_compiled_without_numba_is_an_error(monkeypatch,
+                                                                           ci_track):
+    with pytest.raises(ParameterError, match=r"MonolithicSettings.kernel = 'fast'"):
+        MonolithicSettings(kernel="fast")
+    monkeypatch.setenv("RAILCOSIM_REFERENCE_KERNEL", "quick")
+    with pytest.raises(ParameterError, match=r"RAILCOSIM_REFERENCE_KERNEL = 'quick'"):
+        MonolithicSettings().kernel_choice()
+    monkeypatch.setenv("RAILCOSIM_REFERENCE_KERNEL", "numpy")
+    assert MonolithicSettings().kernel_choice() == "numpy"
+    assert MonolithicSettings(kernel="auto").kernel_choice() == "auto"
+    monkeypatch.setenv("RAILCOSIM_NUMBA", "0")
+    _, params, _, model = ci_track("stiff")
+    solver = MonolithicSolver(_case(params, stop_time=0.001), model,
+                              MonolithicSettings(kernel="compiled"))
+    with pytest.raises(ParameterError, match="numba is not installed, RAILCOSIM_NUMBA=0"):
+        solver.run()
+    assert MonolithicSolver(_case(params, stop_time=0.001), model,
+                            MonolithicSettings(kernel="auto")).kernels() is None

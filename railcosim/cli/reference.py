@@ -32,18 +32,27 @@ if TYPE_CHECKING:
               help="Internal step, s: the largest Radau step (monolithic, default 2.5e-5) or "
                    "the Newmark step, which must divide the output interval (unreduced, "
                    "default 1e-5; 5e-6 when accelerations matter).")
-def reference(case_file: Path, method: str, output_dir: Path | None, step: float | None
-              ) -> None:
+@click.option("--kernel", type=click.Choice(["auto", "compiled", "numpy"]), default=None,
+              help="Monolithic: 'compiled' runs the whole integration in one numba kernel "
+                   "(real time on the paper case; the first compilation on a machine takes "
+                   "20-75 s, then it is cached), 'numpy' the numpy path, 'auto' the compiled "
+                   "one where numba is installed and the case is covered (Hertz contact, no "
+                   "rail defects). Default: $RAILCOSIM_REFERENCE_KERNEL, else auto.")
+def reference(case_file: Path, method: str, output_dir: Path | None, step: float | None,
+              kernel: str | None) -> None:
     """Solve the coupled problem of CASE_FILE (a co-simulation case, TOML) without
     co-simulation, for comparison with `railcosim cosim CASE_FILE`."""
     from railcosim.reference import run_reference
 
     settings: MonolithicSettings | UnreducedSettings | None = None
-    if step is not None:
+    if kernel is not None and method != "monolithic":
+        raise click.UsageError(f"--kernel {kernel}: only for --method monolithic")
+    if step is not None or kernel is not None:
         if method == "monolithic":
             from railcosim.reference.monolithic import MonolithicSettings
 
-            settings = MonolithicSettings(max_step=step)
+            settings = MonolithicSettings(kernel=kernel) if step is None else \
+                MonolithicSettings(max_step=step, kernel=kernel)
         else:
             from railcosim.reference.unreduced import UnreducedSettings
 

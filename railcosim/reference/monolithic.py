@@ -49,6 +49,7 @@ else the numpy one.
 from __future__ import annotations
 
 import math
+import os
 import time as wallclock
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -82,6 +83,10 @@ _GAMMA, _T = np.linalg.eig(RADAU_A)
 _TINV = np.linalg.inv(_T)
 
 _KERNEL_SOURCE = Path(__file__).with_name("kernels_numba.py")
+
+
+KERNELS = ("auto", "compiled", "numpy")
+"""Values of MonolithicSettings.kernel (and of $RAILCOSIM_REFERENCE_KERNEL)."""
 
 
 def compiled_kernels() -> ModuleType | None:
@@ -167,12 +172,18 @@ class MonolithicSettings:
         max_newton_iterations: per step; more is an error.
         breakpoints: end steps where a wheel passes a rail node or an irregularity knot (the
             solution is not smooth there). Off only to demonstrate the loss of order.
+        kernel: 'auto' (the compiled run where numba imports and the case is one it covers,
+            else the numpy path), 'compiled' (an error if it cannot run), 'numpy'; None:
+            ``$RAILCOSIM_REFERENCE_KERNEL`` if set, else 'auto'. The compiled kernel's first
+            compilation on a machine takes some 20-75 s (then cached on disk); the test suite
+            sets 'numpy' except where it checks the compiled run against it.
     """
 
     max_step: float = 2.5e-5
     newton_tolerance: float = 1e-6
     max_newton_iterations: int = 30
     breakpoints: bool = True
+    kernel: str | None = None
 
     def __post_init__(self) -> None:
         if not (isinstance(self.max_step, (int, float)) and math.isfinite(self.max_step)
@@ -186,6 +197,19 @@ class MonolithicSettings:
                 self.max_newton_iterations >= 1):
             raise ParameterError(f"MonolithicSettings.max_newton_iterations = "
                              f"{self.max_newton_iterations!r}: must be an integer >= 1")
+        if self.kernel is not None and self.kernel not in KERNELS:
+            raise ParameterError(f"MonolithicSettings.kernel = {self.kernel!r}: must be one of "
+                                 f"{', '.join(KERNELS)} or None")
+
+    def kernel_choice(self) -> str:
+        """The kernel asked for: `kernel`, else ``$RAILCOSIM_REFERENCE_KERNEL``, else 'auto'."""
+        if self.kernel is not None:
+            return self.kernel
+        value = os.environ.get("RAILCOSIM_REFERENCE_KERNEL", "").strip() or "auto"
+        if value not in KERNELS:
+            raise ParameterError(f"RAILCOSIM_REFERENCE_KERNEL = {value!r}: must be one of "
+                                 f"{', '.join(KERNELS)}")
+        return value
 
 
 @dataclass
@@ -418,10 +442,26 @@ class MonolithicSolver:
         """Integrate over the case; returns (snapshots at the output times, per-interval
         StepStats, totals: internal steps, Newton iterations, wall time). The compiled run
         when available (see the module docstring), else :meth:`run_numpy`."""
-        kernels = compiled_kernels()
-        if kernels is not None and self.compiled_inputs() is not None:
+        kernels = self.kernels()
+        if kernels is not None:
             return self.run_compiled(kernels)
         return self.run_numpy()
+
+    def kernels(self) -> ModuleType | None:
+        """The compiled kernels this run uses (MonolithicSettings.kernel), or None for the
+        numpy path; 'compiled' that cannot run is an error saying why."""
+        choice = self.settings.kernel_choice()
+        if choice == "numpy":
+            return None
+        kernels = compiled_kernels()
+        covered = self.compiled_inputs() is not None
+        if choice == "compiled" and (kernels is None or not covered):
+            why = ("numba is not installed, RAILCOSIM_NUMBA=0 or the kernel failed to load"
+                   if kernels is None else "the case has a contact law other than Hertz or "
+                   "a rail surface with defects")
+            raise ParameterError(f"MonolithicSettings.kernel = 'compiled': {why}; use "
+                                 "'auto' or 'numpy'")
+        return kernels if covered else None
 
     def compiled_inputs(self) -> dict[str, Any] | None:
         """What the compiled run needs beyond the solver's arrays, or None if it does not
@@ -694,8 +734,8 @@ def solve_monolithic(case: ReferenceCase, settings: MonolithicSettings | None = 
     model = model if model is not None else load_model(case)
     solver = MonolithicSolver(case, model, settings)
     table = OutputTable(case)
-    kernels = compiled_kernels()
-    if kernels is not None and solver.compiled_inputs() is not None:
+    kernels = solver.kernels()
+    if kernels is not None:
         arrays, raw, totals = solver.compiled_arrays(kernels)
         snapshots: Sequence[Snapshot] = SnapshotRows(arrays)
         if output_dir is None:  # no files: the Result from the arrays at once
