@@ -154,7 +154,7 @@ def _timed(owner, name: str, label, totals: dict, counts: dict) -> None:
 FMI_CALLS = ("set_real", "get_real", "do_step", "get_state", "set_state", "free_state")
 
 
-def loop_parts(name: str, stop: float) -> None:
+def loop_parts(name: str, stop: float, coupling: str | None = None) -> None:
     """Time the parts of the co-simulation loop of case ``name`` through fmpy (see --loop)."""
     import dataclasses
     import tempfile
@@ -183,6 +183,7 @@ def loop_parts(name: str, stop: float) -> None:
         (recording.Recorder, "record", "recording: store values"),
         (recording.Recorder, "record_step", "recording: step statistics"),
         (acceleration.IQNILS, "update", "master: IQN-ILS update"),
+        (acceleration.JacobianIQN, "update", "master: Newton/IQN-ILS update"),
         (track_core.TrackFmuCore, "do_step", "track core: do_step"),
         (track_core.TrackFmuCore, "_compose", "track core: outputs (irregularity)"),
         (track_core.TrackFmuCore, "snapshot", "track core: snapshot"),
@@ -195,8 +196,10 @@ def loop_parts(name: str, stop: float) -> None:
     ]
     for owner, attribute, label in parts:
         _timed(owner, attribute, label, totals, counts)
-    _timed(vehicle_model, "step", "vehicle physics: step", totals, counts)
-    vehicle_core.step = vehicle_model.step  # the core imported the name
+    from railcosim_fmus.vehicle import stepper as vehicle_stepper
+
+    _timed(vehicle_stepper.StepPlan, "step", "vehicle physics: step", totals, counts)
+    del vehicle_model
     initialize = master.Master.initialize
 
     def initialize_then_count(self, *args, **kwargs):
@@ -218,12 +221,13 @@ def loop_parts(name: str, stop: float) -> None:
 
     api.run_master = timed_loop
     with tempfile.TemporaryDirectory(prefix="bench_speed_parts_") as work:
-        case = dataclasses.replace(load_case(bench_speed._case_file(Path(work), name)),
-                                   stop_time=stop)
+        case = dataclasses.replace(
+            load_case(bench_speed._case_file(Path(work), name, coupling)), stop_time=stop)
         result = api.run_case(case, output_dir=None, progress=False)
     steps = len(result.steps["step"])
     passes = result.mean_iterations * steps
-    print(f"\n{name}, {stop:g} s simulated through fmpy: {steps} steps, "
+    print(f"\n{name} ({coupling or 'the case coupling'}), {stop:g} s simulated through fmpy: "
+          f"{steps} steps, "
           f"{passes / steps:.3f} passes per step; loop wall {loop['wall']:.2f} s "
           f"({loop['wall'] / steps * 1e3:.2f} ms per step), CPU {loop['cpu']:.2f} s; load "
           f"{os.getloadavg()[0]:.2f} (1 min)\n")
@@ -247,9 +251,11 @@ def main() -> None:
     ap.add_argument("--loop", choices=("ci30", "paper"), default=None,
                     help="time the parts of the co-simulation loop of this case through fmpy")
     ap.add_argument("--stop", type=float, default=0.1, help="simulated seconds of --loop")
+    ap.add_argument("--acceleration", choices=("iqn-ils", "newton", "auto"), default=None,
+                    help="coupling method of --loop (default: the case's)")
     args = ap.parse_args()
     if args.loop:
-        loop_parts(args.loop, args.stop)
+        loop_parts(args.loop, args.stop, args.acceleration)
         return
     print(f"load: {os.getloadavg()[0]:.2f} (1 min) on {os.cpu_count()} cores; {args.bays} bays, "
           f"{args.passes} passes per step, blocks of {args.steps} steps, best of "
