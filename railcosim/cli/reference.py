@@ -47,16 +47,15 @@ def reference(case_file: Path, method: str, output_dir: Path | None, step: float
     settings: MonolithicSettings | UnreducedSettings | None = None
     if kernel is not None and method != "monolithic":
         raise click.UsageError(f"--kernel {kernel}: only for --method monolithic")
-    if step is not None or kernel is not None:
-        if method == "monolithic":
-            from railcosim.reference.monolithic import MonolithicSettings
+    if method == "monolithic" and (step is not None or kernel is not None):
+        from railcosim.reference.monolithic import MonolithicSettings
 
-            settings = MonolithicSettings(kernel=kernel) if step is None else \
-                MonolithicSettings(max_step=step, kernel=kernel)
-        else:
-            from railcosim.reference.unreduced import UnreducedSettings
+        settings = MonolithicSettings(kernel=kernel) if step is None else \
+            MonolithicSettings(max_step=step, kernel=kernel)
+    elif step is not None:
+        from railcosim.reference.unreduced import UnreducedSettings
 
-            settings = UnreducedSettings(step=step)
+        settings = UnreducedSettings(step=step)
     run = run_reference(case_file, method, output_dir, settings)
     totals = run.totals
     steps = max(1, len(run.result.steps["step"]))
