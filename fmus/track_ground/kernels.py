@@ -79,6 +79,13 @@ def modal_jacobian_numpy(rows: np.ndarray, rows_dx: np.ndarray, wk: np.ndarray,
             ((rows_dx * wk) @ rows.T).real)
 
 
+def _forces(force: np.ndarray) -> np.ndarray:
+    """The end forces as the kernels' one argument type: a new writeable float array. A
+    read-only one (a repeated pass's) would be another signature to numba, loaded or compiled
+    at its first call inside the run instead of at initialisation (issue 15)."""
+    return np.array(force, dtype=float)
+
+
 def compiled_modal_step() -> Callable[..., tuple[np.ndarray, ...]] | None:
     """The numba kernel with the signature of :func:`modal_step_numpy`, or None."""
     module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
@@ -90,7 +97,7 @@ def compiled_modal_step() -> Callable[..., tuple[np.ndarray, ...]] | None:
         # wk, wk_rate unused without the Jacobian: any complex arrays of the modes
         q, g, rate, qdot, sums, _ = kernel(
             E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
-            np.ascontiguousarray(force, dtype=float), float(h), float(hp), E, E, 1)
+            _forces(force), float(h), float(hp), E, E, 1)
         return q, g, rate, qdot, sums[0], sums[1], sums[2]
 
     return modal_step
@@ -106,7 +113,7 @@ def compiled_modal_state() -> Callable[..., tuple[np.ndarray, ...]] | None:
 
     def modal_state(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp):
         return kernel(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
-                      np.ascontiguousarray(force, dtype=float), float(h), float(hp), E, E,
+                      _forces(force), float(h), float(hp), E, E,
                       0)[:4]
 
     return modal_state
@@ -125,7 +132,7 @@ def compiled_modal_step_jacobian() -> Callable[..., tuple[np.ndarray, ...]] | No
                             h, hp, wk, wk_rate):
         q, g, rate, qdot, sums, jac = kernel(
             E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
-            np.ascontiguousarray(force, dtype=float), float(h), float(hp), wk, wk_rate, 2)
+            _forces(force), float(h), float(hp), wk, wk_rate, 2)
         return q, g, rate, qdot, sums[0], sums[1], sums[2], jac[0], jac[1], jac[2]
 
     return modal_step_jacobian
