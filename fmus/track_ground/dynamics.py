@@ -109,8 +109,9 @@ def reuse_default() -> bool:
 
 
 def _frozen(array: np.ndarray) -> np.ndarray:
-    """``array`` made read-only (in place; returned for chaining)."""
-    array.flags.writeable = False
+    """``array`` made read-only (in place; returned for chaining). ``setflags``: half the
+    cost of ``array.flags.writeable = False``, which makes a flags object first (issue 15)."""
+    array.setflags(write=False)
     return array
 
 
@@ -239,7 +240,7 @@ class _PendingTrackState(TrackState):
             assert self._compute is not None
             modal = self._compute()
             for array in modal:
-                array.flags.writeable = False
+                array.setflags(write=False)
             self._modal, self._compute = modal, None
         return self._modal
 
@@ -379,6 +380,8 @@ class MovingLoadTrack:
         self.plan_hits = 0
         """Steps served from a kept affine form (statistics for tests and benchmarks)."""
         self._geometry_cache: dict[bytes, ContactGeometry] = {}
+        self._rail_ends = (float(model.rail_x[0]), float(model.rail_x[-1]))
+        self._zeros: dict[int, np.ndarray] = {}
         self.geometry_hits = 0
         """Calls served from the geometry cache (statistics for tests and benchmarks)."""
         self.geometry_misses = 0
@@ -477,19 +480,25 @@ class MovingLoadTrack:
         """``_geometry`` by the numba kernel (the same quantities to round-off)."""
         x = np.array(x, dtype=float).ravel()
         model = self.model
-        first, last = float(model.rail_x[0]), float(model.rail_x[-1])
+        first, last = self._rail_ends
         if not all(first <= xe <= last for xe in x.tolist()):  # NaN fails too
             self.locate(x)  # raises, naming the contact
         assert self._contact_geometry is not None
-        element, n, dn, rows, rows_dx, *arrays = self._contact_geometry(
+        element, dofs, n, dn, rows, rows_dx, *arrays = self._contact_geometry(
             model.rail_x, model.rail_phi, self.rail._shapes_real, model.rail_residual,
             self._probe_residual, x)
-        dofs = 2 * element[:, None] + np.arange(4)[None, :]
-        loc = RailLocation(element, dofs, n, dn, np.zeros_like(n))
+        loc = RailLocation(element, dofs, n, dn, self._zero_shapes(n.shape[0]))
         rows, rows_dx = rows.view(complex), rows_dx.view(complex)
-        for array in (*arrays, rows, rows_dx, element, dofs, n, dn, loc.d2n):
-            array.flags.writeable = False
+        for array in (*arrays, rows, rows_dx, element, dofs, n, dn):
+            array.setflags(write=False)
         return ContactGeometry(_frozen(x), loc, rows, rows_dx, *arrays)
+
+    def _zero_shapes(self, contacts: int) -> np.ndarray:
+        """Read-only zeros (contacts, 4): the d2n of a compiled geometry (not computed)."""
+        zeros = self._zeros.get(contacts)
+        if zeros is None:
+            zeros = self._zeros[contacts] = _frozen(np.zeros((contacts, 4)))
+        return zeros
 
     def modal_load(self, loc: RailLocation, force: np.ndarray,
                    rows: np.ndarray | None = None) -> np.ndarray:
@@ -525,7 +534,7 @@ class MovingLoadTrack:
                    + flex_rate @ state.force + state.speed * modal_dz)
         if not self._probe_slices:
             return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz)
-        qdot.flags.writeable = False
+        qdot.setflags(write=False)
         probes = self._probe_source(state, geo, lambda: qdot)
         if self.reuse:
             return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_source=probes)
@@ -681,7 +690,7 @@ class MovingLoadTrack:
                          previous_support_force=_EMPTY)
         # read-only like TrackState.freeze(): the others are shared read-only arrays already
         for array in (q, g_end, load_rate, new.force, new.force_rate, new.speed):
-            array.flags.writeable = False
+            array.setflags(write=False)
         out = self._outputs(new, geo, (qdot, *sums))
         if affine:
             speed = new.speed

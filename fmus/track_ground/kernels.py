@@ -140,8 +140,8 @@ def compiled_modal_step_jacobian() -> Callable[..., tuple[np.ndarray, ...]] | No
 
 def compiled_contact_geometry() -> Callable[..., tuple[np.ndarray, ...]] | None:
     """The numba kernel ``contact_geometry(rail_x, rail_phi, shapes, residual,
-    probe_residual, x)`` (``kernels_numba.py``): the contacts' element, shape functions,
-    modal rows and residual flexibilities in one call, the numbers of
+    probe_residual, x)`` (``kernels_numba.py``): the contacts' element, rail dofs, shape
+    functions, modal rows and residual flexibilities in one call, the numbers of
     ``MovingLoadTrack._geometry``'s numpy path to round-off; or None."""
     module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
     return None if module is None else module.contact_geometry

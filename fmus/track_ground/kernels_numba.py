@@ -127,15 +127,16 @@ def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force,
 @numba.njit(cache=True, nogil=True)
 def contact_geometry(rail_x, rail_phi, shapes, residual, probe_residual, x):
     """What depends on the contact positions x alone (``dynamics.MovingLoadTrack._geometry``):
-    element, Timoshenko shape functions n, dn (P, 4) (the expressions of
-    ``rail._locate_few``), the modal rows of w and dw/dx from ``shapes`` (the complex rail
-    shapes as interleaved floats, (2 n_nodes, 2 m)), the residual flexibility between the
-    contacts and its derivatives dG/dx_i, dG/dx_j, and the residual flexibility from the
-    probe points (rows of ``probe_residual``) to the contacts and its x-derivative. The
-    positions must lie on the rail (checked by the caller)."""
+    element, its rail dofs (P, 4) (2 element + 0..3), Timoshenko shape functions n, dn (P, 4)
+    (the expressions of ``rail._locate_few``), the modal rows of w and dw/dx from ``shapes``
+    (the complex rail shapes as interleaved floats, (2 n_nodes, 2 m)), the residual
+    flexibility between the contacts and its derivatives dG/dx_i, dG/dx_j, and the residual
+    flexibility from the probe points (rows of ``probe_residual``) to the contacts and its
+    x-derivative. The positions must lie on the rail (checked by the caller)."""
     p = x.size
     width = shapes.shape[1]
     element = np.empty(p, dtype=np.int64)
+    dofs = np.empty((p, 4), dtype=np.int64)
     n = np.empty((p, 4))
     dn = np.empty((p, 4))
     last = rail_x.size - 2
@@ -143,6 +144,8 @@ def contact_geometry(rail_x, rail_phi, shapes, residual, probe_residual, x):
         e = np.searchsorted(rail_x, x[i], side="right") - 1
         e = min(max(e, 0), last)
         element[i] = e
+        for d in range(4):
+            dofs[i, d] = 2 * e + d
         left = rail_x[e]
         right = rail_x[e + 1]
         xi = (x[i] - left) / (right - left)
@@ -192,4 +195,4 @@ def contact_geometry(rail_x, rail_phi, shapes, residual, probe_residual, x):
                 r = probe_residual[row, 2 * element[i] + d]
                 probe[row, i] += r * n[i, d]
                 probe_dx[row, i] += r * dn[i, d]
-    return element, n, dn, rows, rows_dx, flex, flex_da, flex_db, probe, probe_dx
+    return element, dofs, n, dn, rows, rows_dx, flex, flex_da, flex_db, probe, probe_dx
