@@ -115,3 +115,32 @@ def test_the_kernels_forces_argument_does_not_change_the_numbers(ci_track):
         assert np.array_equal(a, b)
     for a, b in zip(state(*args, force, H, 0.8 * H), got[:4], strict=True):
         assert np.array_equal(a, b)
+
+
+def test_a_steps_force_rates_and_speeds_on_floats_equal_the_array_expressions(ci_track):
+    """``MovingLoadTrack.step`` computes the end force rate (slope + curvature h) and the
+    contact speeds on Python floats: bit for bit the previous array expressions, after statics
+    (hp = 0: zero curvature) and after a step of another size, over random forces."""
+    from railcosim_fmus.track_ground.dynamics import MovingLoadTrack
+
+    _, _, _, model = ci_track("stiff")
+    track = MovingLoadTrack(model, compiled=False)
+    rng = np.random.default_rng(11)
+    for trial in range(20):
+        x = np.array([6.0, 3.1]) + rng.uniform(0.0, 0.01, 2)
+        state = track.static_state(x, rng.uniform(-1e5, 1e5, 2), speed=SPEED)
+        h = float(rng.choice([1e-4, 7.3e-5, 2.5e-5]))
+        for hp in (0.0, h):
+            x_end = x + SPEED * h * rng.uniform(0.5, 1.5, 2)
+            force = rng.uniform(-1e5, 1e5, 2) * (0.0 if trial == 0 else 1.0)  # -0.0 too
+            slope = (force - state.force) / h
+            if hp > 0:
+                curvature = (slope - (state.force - state.previous_force) / hp) / (h + hp)
+            else:
+                curvature = np.zeros_like(force)
+            new, _ = track.step(state, x_end, force, h)
+            assert np.array_equal(new.force_rate, slope + curvature * h)
+            assert np.array_equal(np.signbit(new.force_rate), np.signbit(slope + curvature * h))
+            assert np.array_equal(new.speed, (x_end - state.x) / h)
+            assert np.array_equal(new.force, force) and new.force is not force
+            state, x = new, x_end

@@ -649,8 +649,9 @@ class MovingLoadTrack:
             raise ValueError(f"step size h = {h!r} s: must be a finite positive number")
         x_end = np.asarray(x_end, dtype=float)
         force_end = np.asarray(force_end, dtype=float)
-        if not np.isfinite(force_end).all():
-            raise ValueError(f"contact forces must be finite, got {force_end.tolist()}")
+        forces = force_end.tolist()
+        if not all(math.isfinite(f) for f in forces):
+            raise ValueError(f"contact forces must be finite, got {forces}")
         h = float(h)
         affine = self.affine and self.reuse
         if affine:
@@ -675,14 +676,21 @@ class MovingLoadTrack:
             modal_jacobian = (d_zm, d_vzm, d_dzm)
         else:
             q, g_end, load_rate, qdot, *sums = self._modal_step(*args)
-        force_slope = (force_end - state.force) / h
+        # the end force rate, slope + curvature h, and the speeds on floats (the same
+        # operations as on arrays, element by element: the same bits; issue 15)
+        start = state.force.tolist()
+        slopes = [(f - f0) / h for f, f0 in zip(forces, start, strict=True)]
         if hp > 0:
-            force_curvature = (force_slope - (state.force - state.previous_force) / hp) / (h + hp)
+            hh = h + hp
+            back = [(f0 - fb) / hp for f0, fb in zip(start, state.previous_force.tolist(),
+                                                      strict=True)]
+            rates = [s + (s - b) / hh * h for s, b in zip(slopes, back, strict=True)]
         else:
-            force_curvature = np.zeros_like(force_end)
-        new = TrackState(q=q, x=geo.x, force=force_end.copy(), modal_load=g_end,
-                         force_rate=force_slope + force_curvature * h,
-                         speed=(x_end - state.x) / h,
+            rates = [s + 0.0 for s in slopes]  # + zero curvature (-0.0 becomes +0.0)
+        speeds = [(xe - x0) / h for xe, x0 in zip(x_end.ravel().tolist(), state.x.tolist(),
+                                                  strict=True)]
+        new = TrackState(q=q, x=geo.x, force=np.array(forces), modal_load=g_end,
+                         force_rate=np.array(rates), speed=np.array(speeds),
                          modal_load_rate=load_rate,
                          previous_load=_shared(state.modal_load),
                          previous_force=_shared(state.force), previous_step=float(h),
