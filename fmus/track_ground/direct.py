@@ -76,7 +76,8 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import scipy.sparse as sp
@@ -225,6 +226,54 @@ class DirectState(ArrayState):
     support_force: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+class _PendingDirectState(DirectState):
+    """A read-only ``DirectState`` whose (n,) arrays u, v, a are computed when first read, by
+    ``compute() -> (u, v, a)`` (the Radau step's O(n k) product of the kept unit columns):
+    a master's pass that is iterated again never pays for them. The other fields are set at
+    once."""
+
+    def __init__(self, compute: Callable[[], tuple[np.ndarray, np.ndarray, np.ndarray]],
+                 **known: object) -> None:
+        self.__dict__.update(known)
+        self._compute: Callable[[], tuple[np.ndarray, ...]] | None = compute
+        self._values: tuple[np.ndarray, ...] | None = None
+
+    def values(self) -> tuple[np.ndarray, ...]:
+        """(u, v, a), computed on the first call (read-only)."""
+        if self._values is None:
+            assert self._compute is not None
+            values = self._compute()
+            for array in values:
+                array.flags.writeable = False
+            self._values, self._compute = values, None
+        return self._values
+
+    @property
+    def u(self) -> np.ndarray:  # type: ignore[override]
+        return self.values()[0]
+
+    @property
+    def v(self) -> np.ndarray:  # type: ignore[override]
+        return self.values()[1]
+
+    @property
+    def a(self) -> np.ndarray:  # type: ignore[override]
+        return self.values()[2]
+
+    @property
+    def frozen(self) -> bool:
+        return True
+
+    def freeze(self) -> _PendingDirectState:
+        return self
+
+    def copy(self) -> DirectState:  # type: ignore[override]
+        """A deep copy as a plain ``DirectState`` (new, writeable arrays)."""
+        arrays = {f.name: np.array(getattr(self, f.name), copy=True)
+                  for f in fields(self) if f.name != "previous_step"}
+        return DirectState(**arrays, previous_step=float(self.previous_step))
+
+
 @dataclass(frozen=True)
 class _RailRows:
     """Rail points located on the free dofs: w(x_p) = n[p] @ u[dofs[p]], dw/dx with dn.
@@ -291,9 +340,10 @@ class _StepOperator:
         self.solves += 1
         return self.lu.solve(np.asarray(rhs, dtype=self.dtype))
 
-    def unit_responses(self, dofs: np.ndarray, n_dofs: int) -> np.ndarray:
-        """(n, k) columns K_eff^-1 e_j for the free dofs j = ``dofs`` (solved for those not
-        kept, in one call)."""
+    def unit_responses(self, dofs: np.ndarray, n_dofs: int) -> _ColumnSet:
+        """The columns K_eff^-1 e_j for the free dofs j = ``dofs`` (solved for those not
+        kept, in one call), as a ``_ColumnSet`` of the kept (read-only) columns: not stacked
+        into one (n, k) array (at 16 contacts on 300 bays that copy was ~30 MB per call)."""
         missing = [int(j) for j in dofs if int(j) not in self.columns]
         if missing:
             unit: np.ndarray = np.zeros((n_dofs, len(missing)), dtype=self.dtype)
@@ -306,8 +356,44 @@ class _StepOperator:
             self.columns.move_to_end(int(j))
         while len(self.columns) > self.capacity:
             self.columns.popitem(last=False)
-        return np.column_stack([self.columns[int(j)] for j in dofs]) if len(dofs) else \
-            np.zeros((n_dofs, 0), dtype=self.dtype)
+        return _ColumnSet(tuple(self.columns[int(j)] for j in dofs), n_dofs, self.dtype)
+
+
+class _ColumnSet:
+    """k solved columns (n,) of one step matrix, kept as they are (not stacked): ``dot`` is
+    the (n, k) matrix times a k-vector, ``rows`` the (len(index), k) block of some rows."""
+
+    def __init__(self, columns: tuple[np.ndarray, ...], n: int, dtype: type) -> None:
+        self.columns = columns
+        self.n = n
+        self.dtype = dtype
+        self.shape = (n, len(columns))
+        self._rows: dict[bytes, np.ndarray] = {}
+
+    def dot(self, coefficients: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.n, dtype=np.result_type(self.dtype, coefficients.dtype))
+        for column, c in zip(self.columns, coefficients.tolist(), strict=True):
+            out += c * column
+        return out
+
+    def rows(self, index: np.ndarray) -> np.ndarray:
+        """The rows ``index`` of the columns, (len(index), k), kept (read-only) for the last
+        few index arrays (the contacts' rail dofs: every pass of a step reads them)."""
+        key = index.tobytes()
+        found = self._rows.get(key)
+        if found is None:
+            found = (np.stack([column[index] for column in self.columns], axis=1)
+                     if self.columns else np.zeros((index.size, 0), dtype=self.dtype))
+            self._rows[key] = _freeze(found)
+            while len(self._rows) > _CONTACT_CACHE_SIZE:
+                self._rows.pop(next(iter(self._rows)))
+        return found
+
+    def map(self, operator: sp.spmatrix) -> np.ndarray:
+        """operator @ (the columns stacked), column by column: (operator rows, k)."""
+        if not self.columns:
+            return np.zeros((operator.shape[0], 0), dtype=self.dtype)
+        return np.stack([operator @ column for column in self.columns], axis=1)
 
 
 class _RadauOperator(_StepOperator):
@@ -379,7 +465,7 @@ class _Contacts:
     columns (n, k) of their dofs, with the closures' response to them (n_hanging, k)."""
 
     rows: _RailRows
-    solved: np.ndarray
+    solved: _ColumnSet
     closure: np.ndarray
 
 
@@ -405,7 +491,7 @@ class _RadauContacts:
     mid: _RailRows
     spread_mid: np.ndarray
     spread_end: np.ndarray
-    solved: np.ndarray
+    solved: _ColumnSet
     closure: np.ndarray
 
 
@@ -493,7 +579,7 @@ class DirectTrack:
         self._operators: OrderedDict[float, _StepOperator] = OrderedDict()
         self._static_lu: sla.SuperLU | None = None
         self._static_support: tuple[np.ndarray, np.ndarray] | None = None
-        self._blocks: OrderedDict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = \
+        self._blocks: OrderedDict[tuple[bytes, float], tuple[_ColumnSet, np.ndarray]] = \
             OrderedDict()
         self._free: OrderedDict[tuple[int, float], _Free | _RadauFree] = OrderedDict()
         self._rows_cache: OrderedDict[bytes, _RailRows] = OrderedDict()
@@ -576,7 +662,7 @@ class DirectTrack:
         return _Contacts(rows, *self._column_block(rows.columns, op, float))
 
     def _column_block(self, columns: np.ndarray, op: _StepOperator, dtype: type
-                      ) -> tuple[np.ndarray, np.ndarray]:
+                      ) -> tuple[_ColumnSet, np.ndarray]:
         """(step-matrix responses to unit loads on the rail dofs ``columns``, (n, c), their
         closure rows of the hanging sleepers), kept per (columns, h) while reused."""
         key = (columns.tobytes(), op.h)
@@ -587,10 +673,12 @@ class DirectTrack:
             else:
                 unit = np.zeros((self._n, columns.size), dtype=dtype)
                 unit[columns, np.arange(columns.size)] = 1.0
-                solved = op.solve(unit)
-            closure = (self.gap_rows @ solved if self.gap_rows is not None
+                stacked = _freeze(op.solve(unit))
+                solved = _ColumnSet(tuple(_freeze(np.ascontiguousarray(stacked[:, i]))
+                                          for i in range(columns.size)), self._n, dtype)
+            closure = (solved.map(self.gap_rows) if self.gap_rows is not None
                        else np.zeros((0, columns.size), dtype=dtype))
-            block = (_freeze(solved), _freeze(np.asarray(closure)))
+            block = (solved, _freeze(np.asarray(closure)))
             if self.reuse:
                 self._blocks[key] = block
                 if len(self._blocks) > _CONTACT_CACHE_SIZE:
@@ -677,7 +765,32 @@ class DirectTrack:
         load = w1 * (contacts.spread_mid @ mid_force) + w2 * (contacts.spread_end @ force_end)
         # the loads' part of the end values: y = P_21 e_load, u = 2 Re(y), u' = 2 Re(sigma y),
         # u'' = 2 Re(sigma^2 y)
-        y = contacts.solved @ (op.end_row * load)
+        coefficients = op.end_row * load
+        speed = (x_end - state.x) / h
+        if self.gap_rows is None and self.reuse:
+            # the outputs from the contacts' rail dofs alone ((4 P, k) block); the (n,) end
+            # state when first read (the next step, the probes, a copy): a master's repeated
+            # pass of this step costs O(P k), not O(n k)
+            rows = contacts.rows
+            index = rows.dofs.ravel()
+            y_rows = contacts.solved.rows(index) @ coefficients
+            u_rows = (free.u[index] + 2.0 * y_rows.real).reshape(rows.dofs.shape)
+            v_rows = (free.v[index] + 2.0 * (op.sigma * y_rows).real).reshape(rows.dofs.shape)
+            rail_z = np.einsum("pd,pd->p", rows.n, u_rows)
+            rail_vz = (np.einsum("pd,pd->p", rows.n, v_rows)
+                       + speed * np.einsum("pd,pd->p", rows.dn, u_rows))
+
+            def end_values() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                y = contacts.solved.dot(coefficients)
+                sy = op.sigma * y
+                return (free.u + 2.0 * y.real, free.v + 2.0 * sy.real,
+                        free.a + 2.0 * (op.sigma * sy).real)
+
+            pending = _PendingDirectState(
+                end_values, x=rows.x, force=_freeze(force_end.copy()), speed=_freeze(speed),
+                previous_step=h, support_force=_freeze(np.zeros(0)))
+            return pending, self._outputs(pending, rail_z, rail_vz)
+        y = contacts.solved.dot(coefficients)
         sy = op.sigma * y
         u = free.u + 2.0 * y.real
         v = free.v + 2.0 * sy.real
@@ -692,8 +805,7 @@ class DirectTrack:
             while len(self._active) > _CONTACT_CACHE_SIZE:
                 self._active.pop(next(iter(self._active)))
         new = DirectState(u=u, v=v, a=a, x=contacts.rows.x, force=force_end.copy(),
-                          speed=(x_end - state.x) / h, previous_step=h,
-                          support_force=support).freeze()
+                          speed=speed, previous_step=h, support_force=support).freeze()
         return new, self.outputs(new)
 
     def _radau_compliance(self, x: np.ndarray, speed: np.ndarray, h: float
@@ -706,17 +818,21 @@ class DirectTrack:
         rows = contacts.rows
         w1, w2 = op.stage_weights
         per_force = (w1 / 3.0) * contacts.spread_mid + w2 * contacts.spread_end  # (k, P)
-        response = contacts.solved @ per_force  # (n, P), complex
+        index = rows.dofs.ravel()
+        # the end values' response on the contacts' rail dofs only, (4 P, P), complex
+        response = contacts.solved.rows(index) @ per_force
         d_u, d_v = op.to_u(response), op.to_v(response)
         active = self._active.get((rows.x.tobytes(), h))
         if active is not None and active.any():
             closed = np.linalg.solve(op.support_compliance[np.ix_(active, active)],
                                      op.to_u(contacts.closure[active] @ per_force))
-            d_u = d_u - op.support_u[:, active] @ closed
-            d_v = d_v - op.support_v[:, active] @ closed
-        d_z = np.einsum("pd,pdq->pq", rows.n, d_u[rows.dofs])
-        d_vz = (np.einsum("pd,pdq->pq", rows.n, d_v[rows.dofs])
-                + speed[:, None] * np.einsum("pd,pdq->pq", rows.dn, d_u[rows.dofs]))
+            d_u = d_u - op.support_u[index][:, active] @ closed
+            d_v = d_v - op.support_v[index][:, active] @ closed
+        shape = rows.dofs.shape + (-1,)
+        d_u, d_v = d_u.reshape(shape), d_v.reshape(shape)
+        d_z = np.einsum("pd,pdq->pq", rows.n, d_u)
+        d_vz = (np.einsum("pd,pdq->pq", rows.n, d_v)
+                + speed[:, None] * np.einsum("pd,pdq->pq", rows.dn, d_u))
         return d_z, d_vz
 
     # ------------------------------------------------------------------ outputs
@@ -727,6 +843,10 @@ class DirectTrack:
         rows = self._located(state.x)
         rail_z = rows.value(state.u)
         rail_vz = rows.value(state.v) + state.speed * rows.slope(state.u)
+        return self._outputs(state, rail_z, rail_vz)
+
+    def _outputs(self, state: DirectState, rail_z: np.ndarray, rail_vz: np.ndarray
+                 ) -> TrackOutputs:
         if not self._probe_slices and self.gap_rows is None:
             return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz)
 
@@ -795,7 +915,7 @@ class DirectTrack:
         contacts = self._contacts_at(x_end, op)
         free = self._free_response(state, op)
         load = contacts.rows.spread @ force_end
-        u = free.u + contacts.solved @ load
+        u = free.u + contacts.solved.dot(load)
         support = np.zeros(0)
         if self.gap_rows is not None:
             trial = self.gap_rows @ free.u + contacts.closure @ load
@@ -831,14 +951,17 @@ class DirectTrack:
         contacts = self._contacts_at(np.asarray(x, dtype=float), op)
         rows = contacts.rows
         speed = np.broadcast_to(np.asarray(speed, dtype=float), rows.x.shape)
-        response = contacts.solved @ rows.spread  # (n, P): K_eff^-1 N^T
+        index = rows.dofs.ravel()
+        # K_eff^-1 N^T on the contacts' rail dofs only, (P, 4, P)
+        response = contacts.solved.rows(index) @ rows.spread
         active = self._active.get((rows.x.tobytes(), h))
         if active is not None and active.any():
             # closed supports: S_A = C_AA^-1 (closure_A - gap_A), their load -r_A^T S_A
             closed = np.linalg.solve(op.support_compliance[np.ix_(active, active)],
                                      contacts.closure[active] @ rows.spread)
-            response = response - op.support_columns[:, active] @ closed
-        d_z = np.einsum("pd,pdq->pq", rows.n, response[rows.dofs])
-        d_dx = np.einsum("pd,pdq->pq", rows.dn, response[rows.dofs])
+            response = response - op.support_columns[index][:, active] @ closed
+        response = response.reshape(rows.dofs.shape + (-1,))
+        d_z = np.einsum("pd,pdq->pq", rows.n, response)
+        d_dx = np.einsum("pd,pdq->pq", rows.dn, response)
         d_vz = op.velocity_gain * d_z + speed[:, None] * d_dx
         return d_z, d_vz
