@@ -82,6 +82,7 @@ from dataclasses import dataclass, field, fields
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
+from scipy.linalg import get_blas_funcs
 
 from ..common.schema import param
 from .assembly import TrackSystem
@@ -372,8 +373,16 @@ class _ColumnSet:
 
     def dot(self, coefficients: np.ndarray) -> np.ndarray:
         out = np.zeros(self.n, dtype=np.result_type(self.dtype, coefficients.dtype))
+        if not self.columns:
+            return out
+        # in place, one pass over each column (BLAS axpy; faster than the (n, k) gemv)
+        axpy = get_blas_funcs("axpy", (out,))
+        same = out.dtype == self.dtype
         for column, c in zip(self.columns, coefficients.tolist(), strict=True):
-            out += c * column
+            if same:
+                out = axpy(column, out, a=c)
+            else:
+                out += c * column
         return out
 
     def rows(self, index: np.ndarray) -> np.ndarray:
@@ -583,6 +592,8 @@ class DirectTrack:
             OrderedDict()
         self._free: OrderedDict[tuple[int, float], _Free | _RadauFree] = OrderedDict()
         self._rows_cache: OrderedDict[bytes, _RailRows] = OrderedDict()
+        self._radau_kept: OrderedDict[tuple[bytes, bytes, float], _RadauContacts] = \
+            OrderedDict()
         self._active: dict[tuple[bytes, float], np.ndarray] = {}
         self.factorisations = 0
         """K_eff factorisations made (one per step size in use)."""
@@ -716,6 +727,13 @@ class DirectTrack:
 
     def _radau_contacts(self, x_mid: np.ndarray, x_end: np.ndarray,
                         op: _StepOperator) -> _RadauContacts:
+        key = (x_mid.tobytes(), x_end.tobytes(), op.h)
+        if self.reuse:
+            # every pass of a step and its compliance read come here with the same positions
+            kept = self._radau_kept.get(key)
+            if kept is not None:
+                self._radau_kept.move_to_end(key)
+                return kept
         rows = self._located(x_end)  # first: an end off the track is named by its own x
         mid = self._located(x_mid)
         columns = np.union1d(mid.columns, rows.columns)
@@ -724,8 +742,13 @@ class DirectTrack:
             spread = np.zeros((columns.size, located.spread.shape[1]))
             spread[np.searchsorted(columns, located.columns)] = located.spread
             spreads.append(_freeze(spread))
-        return _RadauContacts(rows, mid, spreads[0], spreads[1],
-                              *self._column_block(columns, op, complex))
+        found = _RadauContacts(rows, mid, spreads[0], spreads[1],
+                               *self._column_block(columns, op, complex))
+        if self.reuse:
+            self._radau_kept[key] = found
+            if len(self._radau_kept) > _CONTACT_CACHE_SIZE:
+                self._radau_kept.popitem(last=False)
+        return found
 
     def _radau_free(self, state: DirectState, op: _RadauOperator) -> _RadauFree:
         key = (id(state), op.h)
