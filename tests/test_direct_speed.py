@@ -3,8 +3,16 @@ eager computation: the Radau step's outputs from the contacts' rows block and it
 computed when first read (``_PendingDirectState``), the unit columns kept unstacked
 (``_ColumnSet``), the compliance from the rows block. Reference: the same track with
 ``reuse=False`` (every (n,) array computed in the step, the outputs from the full state) and
-plain numpy products of the stacked columns. Tolerances: 1e-12 of each history's peak
-(measured: rail_vz 8e-15, the rest 2e-16 or equal)."""
+plain numpy products of the stacked columns.
+
+Tolerances, of each history's peak: SuperLU's solve of a block of right-hand sides is bit for
+bit that of one right-hand side only for small blocks (measured: up to 4 at 16 bays, not 8),
+and the eager path solves its unit columns in other blocks than the reused one (which solves a
+step's new columns with the free response). That round-off is amplified in the velocities and
+accelerations (u'' = 2 Re(sigma^2 y) cancels against the free response's, sigma ~ 2.4e4 / s):
+the previous code's own reuse and eager paths differ by as much (measured there: u 4.7e-15,
+rail_vz 2.5e-13, v 8.8e-13, a 5.2e-12, probes 1.4e-12 of peak; here: 3.5e-15, 3.1e-13,
+8.5e-13, 5.4e-12, 1.5e-12)."""
 
 from __future__ import annotations
 
@@ -59,29 +67,38 @@ def _history(track: DirectTrack, steps: int, passes: int, P: int = 3
 def test_reused_radau_run_equals_the_eager_run(system):
     fast = _history(DirectTrack(system, probes=PROBES), 40, 3)
     eager = _history(DirectTrack(system, probes=PROBES, reuse=False), 40, 3)
+    tolerance = {"z": 1e-13, "u": 1e-13, "dz": 1e-13, "dvz": 1e-13, "vz": 3e-12, "v": 5e-12,
+                 "probe": 1e-11, "a": 3e-11}
     for name, values in eager.items():
         peak = np.abs(values).max()
         assert peak > 0, name
-        np.testing.assert_allclose(fast[name], values, rtol=0, atol=1e-12 * peak,
+        np.testing.assert_allclose(fast[name], values, rtol=0, atol=tolerance[name] * peak,
                                    err_msg=name)
 
 
-def test_repeated_pass_equals_a_fresh_step_and_defers_the_state(system):
-    track = DirectTrack(system, probes=PROBES)
+def _six_steps(track: DirectTrack) -> DirectState:
     x0, speed = np.array([3.0, 5.5]), np.array([40.0, 40.0])
     state = track.static_state(x0, np.array([8e4, 9e4]), speed)
     for i in range(6):
         state, _ = track.step(state, x0 + speed * H * (i + 1), np.array([8e4, 9e4]), H)
-    x = state.x + speed * H
+    return state
+
+
+def test_repeated_pass_equals_a_fresh_step_and_defers_the_state(system):
+    track = DirectTrack(system, probes=PROBES)
+    state = _six_steps(track)
+    x = state.x + 40.0 * H
     first, _ = track.step(state, x, np.array([8.1e4, 9.2e4]), H)
     solves = track.solves
     again, out = track.step(state, x, np.array([7.5e4, 9.9e4]), H)
     assert track.solves == solves  # nothing solved in a repeated pass
     assert again._values is None  # the (n,) state not computed by the pass
     assert again.frozen
+    # a first pass with these forces on a track with the same history: bit for bit
     fresh = DirectTrack(system, probes=PROBES)
-    alone, out_alone = fresh.step(state.copy().freeze(), x, np.array([7.5e4, 9.9e4]), H)
-    # the same arithmetic on the same columns: bit for bit
+    start = _six_steps(fresh)
+    assert np.array_equal(start.u, state.u) and np.array_equal(start.a, state.a)
+    alone, out_alone = fresh.step(start, x, np.array([7.5e4, 9.9e4]), H)
     assert np.array_equal(out.rail_z, out_alone.rail_z)
     assert np.array_equal(out.rail_vz, out_alone.rail_vz)
     for name in ("u", "v", "a", "x", "force", "speed", "support_force"):

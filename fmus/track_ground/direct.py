@@ -341,17 +341,24 @@ class _StepOperator:
         self.solves += 1
         return self.lu.solve(np.asarray(rhs, dtype=self.dtype))
 
+    def missing(self, dofs: np.ndarray) -> list[int]:
+        """The free dofs of ``dofs`` whose unit column is not kept."""
+        return [int(j) for j in dofs if int(j) not in self.columns]
+
+    def store(self, dofs: list[int], solved: np.ndarray) -> None:
+        """Keep the solved unit columns ``solved[:, i]`` of the dofs ``dofs[i]``."""
+        for i, j in enumerate(dofs):
+            self.columns[j] = _freeze(np.ascontiguousarray(solved[:, i]))
+
     def unit_responses(self, dofs: np.ndarray, n_dofs: int) -> _ColumnSet:
         """The columns K_eff^-1 e_j for the free dofs j = ``dofs`` (solved for those not
         kept, in one call), as a ``_ColumnSet`` of the kept (read-only) columns: not stacked
         into one (n, k) array (at 16 contacts on 300 bays that copy was ~30 MB per call)."""
-        missing = [int(j) for j in dofs if int(j) not in self.columns]
+        missing = self.missing(dofs)
         if missing:
             unit: np.ndarray = np.zeros((n_dofs, len(missing)), dtype=self.dtype)
             unit[missing, np.arange(len(missing))] = 1.0
-            solved = self.solve(unit)
-            for i, j in enumerate(missing):
-                self.columns[j] = _freeze(np.ascontiguousarray(solved[:, i]))
+            self.store(missing, self.solve(unit))
         self.capacity = max(self.capacity, 2 * len(dofs))
         for j in dofs:
             self.columns.move_to_end(int(j))
@@ -750,19 +757,36 @@ class DirectTrack:
                 self._radau_kept.popitem(last=False)
         return found
 
-    def _radau_free(self, state: DirectState, op: _RadauOperator) -> _RadauFree:
+    def _radau_kept_free(self, state: DirectState, op: _RadauOperator) -> _RadauFree | None:
+        found = self._free.get((id(state), op.h)) if self.reuse else None
+        if isinstance(found, _RadauFree) and found.state is state and state.frozen:
+            self._free.move_to_end((id(state), op.h))
+            return found
+        return None
+
+    def _radau_free(self, state: DirectState, op: _RadauOperator,
+                    columns: list[int] | None = None) -> _RadauFree:
+        """The free response of ``state`` over the step (kept per (state, h) while reused);
+        the unit columns of the free dofs ``columns`` are solved in the same call (one
+        SuperLU call: each column's numbers are those of a call of its own)."""
         key = (id(state), op.h)
-        if self.reuse:
-            found = self._free.get(key)
-            if isinstance(found, _RadauFree) and found.state is state and state.frozen:
-                self._free.move_to_end(key)
-                return found
+        found = self._radau_kept_free(state, op)
+        if found is not None:
+            return found
         k_gain, m_gain = op.history
         rhs = k_gain * (self.K @ state.u) + m_gain * (self.M @ state.v)
         if self.gap_rows is not None and state.support_force.size:
             # the start's support forces enter the first stage with 2/3 (linear over the step)
             rhs = rhs - (op.stage_weights[0] * 2.0 / 3.0) * (self.gap_rows.T @ state.support_force)
-        e = op.solve(rhs)
+        if columns:
+            block = np.zeros((self._n, 1 + len(columns)), dtype=complex)
+            block[:, 0] = rhs
+            block[columns, 1 + np.arange(len(columns))] = 1.0
+            solved = op.solve(block)
+            op.store(columns, solved[:, 1:])
+            e = np.ascontiguousarray(solved[:, 0])
+        else:
+            e = op.solve(rhs)
         d = op.sigma * e - op.ones * state.v
         found = _RadauFree(state, _freeze(state.u + op.to_u(e)),
                            _freeze(state.v + 2.0 * (op.end_row * d).real),
@@ -781,8 +805,16 @@ class DirectTrack:
         op = self._operator(h)
         assert isinstance(op, _RadauOperator)
         x_mid = state.x + (x_end - state.x) / 3.0
+        new_columns: list[int] = []
+        if (self.reuse and (x_mid.tobytes(), x_end.tobytes(), h) not in self._radau_kept
+                and self._radau_kept_free(state, op) is None):
+            # a contact entering a rail element: its new unit columns with the free response
+            # (a SuperLU call costs ~6 ms + ~3.5 ms per right-hand side at 22,234 dofs)
+            end = self._located(x_end)  # first: an end off the track is named by its own x
+            columns = np.union1d(self._located(x_mid).columns, end.columns)
+            new_columns = op.missing(columns)
+        free = self._radau_free(state, op, new_columns)
         contacts = self._radau_contacts(x_mid, x_end, op)
-        free = self._radau_free(state, op)
         w1, w2 = op.stage_weights
         mid_force = (2.0 / 3.0) * state.force + (1.0 / 3.0) * force_end
         load = w1 * (contacts.spread_mid @ mid_force) + w2 * (contacts.spread_end @ force_end)
