@@ -39,10 +39,16 @@ nonzero on the few rail dofs of the elements under the contacts, hence
 one solve for the state's free response u* per step, and the unit responses K_eff^-1 e_j of
 the rail dofs j, which change only when a contact enters a new rail element and are kept
 (least recently used, per step size). Everything a master's repeated passes of one step
-share is cached: the free response on (the state object, h), the stacked columns on (the
-set of rail dofs under the contacts, h). A new step whose contacts stay in their elements
-costs the one solve and no column work; a repeated pass solves nothing: one (n, 4 P) product
-and the end state (O(n P)).
+share is cached: the free response on (the state object, h), the set of kept columns on (the
+set of rail dofs under the contacts, h; ``_ColumnSet``: never stacked into one (n, k) array)
+with their rows at the contacts' rail dofs. A new step whose contacts stay in their elements
+costs the one solve and no column work (scheme 'radau': new columns are solved in the free
+response's SuperLU call); a repeated pass solves nothing. Scheme 'radau' also takes a pass's
+rail outputs from the (4 P, k) rows block alone and computes the (n,) end state (one O(n k)
+product) when it is first read (``_PendingDirectState``: next step, probes, copy), and the
+compliance from the same rows block: a repeated pass and the compliance read cost O(P k).
+(16 contacts on 300 bays, 22,234 dofs: a step with 3 passes 35 -> 12.6 ms, of which ~9 ms is
+the free response's complex solve; a repeated pass 2 -> 0.07 ms; the compliance 9 -> 0.4 ms.)
 
 The rail outputs are exactly affine in the end forces: rail_z = N(x+) u+ and rail_vz =
 N(x+) u'+ + v N'(x+) u+ (v the contact's speed over the step), with u'+ = u'_p + gamma /
