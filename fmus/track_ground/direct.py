@@ -39,10 +39,16 @@ nonzero on the few rail dofs of the elements under the contacts, hence
 one solve for the state's free response u* per step, and the unit responses K_eff^-1 e_j of
 the rail dofs j, which change only when a contact enters a new rail element and are kept
 (least recently used, per step size). Everything a master's repeated passes of one step
-share is cached: the free response on (the state object, h), the stacked columns on (the
-set of rail dofs under the contacts, h). A new step whose contacts stay in their elements
-costs the one solve and no column work; a repeated pass solves nothing: one (n, 4 P) product
-and the end state (O(n P)).
+share is cached: the free response on (the state object, h), the set of kept columns on (the
+set of rail dofs under the contacts, h; ``_ColumnSet``: never stacked into one (n, k) array)
+with their rows at the contacts' rail dofs. A new step whose contacts stay in their elements
+costs the one solve and no column work (scheme 'radau': new columns are solved in the free
+response's SuperLU call); a repeated pass solves nothing. Scheme 'radau' also takes a pass's
+rail outputs from the (4 P, k) rows block alone and computes the (n,) end state (one O(n k)
+product) when it is first read (``_PendingDirectState``: next step, probes, copy), and the
+compliance from the same rows block: a repeated pass and the compliance read cost O(P k).
+(16 contacts on 300 bays, 22,234 dofs: a step with 3 passes 35 -> 12.6 ms, of which ~9 ms is
+the free response's complex solve; a repeated pass 2 -> 0.07 ms; the compliance 9 -> 0.4 ms.)
 
 The rail outputs are exactly affine in the end forces: rail_z = N(x+) u+ and rail_vz =
 N(x+) u'+ + v N'(x+) u+ (v the contact's speed over the step), with u'+ = u'_p + gamma /
@@ -76,11 +82,13 @@ from __future__ import annotations
 
 import math
 from collections import OrderedDict
-from dataclasses import dataclass, field
+from collections.abc import Callable
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as sla
+from scipy.linalg import get_blas_funcs
 
 from ..common.schema import param
 from .assembly import TrackSystem
@@ -225,6 +233,54 @@ class DirectState(ArrayState):
     support_force: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
 
+class _PendingDirectState(DirectState):
+    """A read-only ``DirectState`` whose (n,) arrays u, v, a are computed when first read, by
+    ``compute() -> (u, v, a)`` (the Radau step's O(n k) product of the kept unit columns):
+    a master's pass that is iterated again never pays for them. The other fields are set at
+    once."""
+
+    def __init__(self, compute: Callable[[], tuple[np.ndarray, np.ndarray, np.ndarray]],
+                 **known: object) -> None:
+        self.__dict__.update(known)
+        self._compute: Callable[[], tuple[np.ndarray, ...]] | None = compute
+        self._values: tuple[np.ndarray, ...] | None = None
+
+    def values(self) -> tuple[np.ndarray, ...]:
+        """(u, v, a), computed on the first call (read-only)."""
+        if self._values is None:
+            assert self._compute is not None
+            values = self._compute()
+            for array in values:
+                array.flags.writeable = False
+            self._values, self._compute = values, None
+        return self._values
+
+    @property
+    def u(self) -> np.ndarray:  # type: ignore[override]
+        return self.values()[0]
+
+    @property
+    def v(self) -> np.ndarray:  # type: ignore[override]
+        return self.values()[1]
+
+    @property
+    def a(self) -> np.ndarray:  # type: ignore[override]
+        return self.values()[2]
+
+    @property
+    def frozen(self) -> bool:
+        return True
+
+    def freeze(self) -> _PendingDirectState:
+        return self
+
+    def copy(self) -> DirectState:  # type: ignore[override]
+        """A deep copy as a plain ``DirectState`` (new, writeable arrays)."""
+        arrays = {f.name: np.array(getattr(self, f.name), copy=True)
+                  for f in fields(self) if f.name != "previous_step"}
+        return DirectState(**arrays, previous_step=float(self.previous_step))
+
+
 @dataclass(frozen=True)
 class _RailRows:
     """Rail points located on the free dofs: w(x_p) = n[p] @ u[dofs[p]], dw/dx with dn.
@@ -291,23 +347,75 @@ class _StepOperator:
         self.solves += 1
         return self.lu.solve(np.asarray(rhs, dtype=self.dtype))
 
-    def unit_responses(self, dofs: np.ndarray, n_dofs: int) -> np.ndarray:
-        """(n, k) columns K_eff^-1 e_j for the free dofs j = ``dofs`` (solved for those not
-        kept, in one call)."""
-        missing = [int(j) for j in dofs if int(j) not in self.columns]
+    def missing(self, dofs: np.ndarray) -> list[int]:
+        """The free dofs of ``dofs`` whose unit column is not kept."""
+        return [int(j) for j in dofs if int(j) not in self.columns]
+
+    def store(self, dofs: list[int], solved: np.ndarray) -> None:
+        """Keep the solved unit columns ``solved[:, i]`` of the dofs ``dofs[i]``."""
+        for i, j in enumerate(dofs):
+            self.columns[j] = _freeze(np.ascontiguousarray(solved[:, i]))
+
+    def unit_responses(self, dofs: np.ndarray, n_dofs: int) -> _ColumnSet:
+        """The columns K_eff^-1 e_j for the free dofs j = ``dofs`` (solved for those not
+        kept, in one call), as a ``_ColumnSet`` of the kept (read-only) columns: not stacked
+        into one (n, k) array (at 16 contacts on 300 bays that copy was ~30 MB per call)."""
+        missing = self.missing(dofs)
         if missing:
             unit: np.ndarray = np.zeros((n_dofs, len(missing)), dtype=self.dtype)
             unit[missing, np.arange(len(missing))] = 1.0
-            solved = self.solve(unit)
-            for i, j in enumerate(missing):
-                self.columns[j] = _freeze(np.ascontiguousarray(solved[:, i]))
+            self.store(missing, self.solve(unit))
         self.capacity = max(self.capacity, 2 * len(dofs))
         for j in dofs:
             self.columns.move_to_end(int(j))
         while len(self.columns) > self.capacity:
             self.columns.popitem(last=False)
-        return np.column_stack([self.columns[int(j)] for j in dofs]) if len(dofs) else \
-            np.zeros((n_dofs, 0), dtype=self.dtype)
+        return _ColumnSet(tuple(self.columns[int(j)] for j in dofs), n_dofs, self.dtype)
+
+
+class _ColumnSet:
+    """k solved columns (n,) of one step matrix, kept as they are (not stacked): ``dot`` is
+    the (n, k) matrix times a k-vector, ``rows`` the (len(index), k) block of some rows."""
+
+    def __init__(self, columns: tuple[np.ndarray, ...], n: int, dtype: type) -> None:
+        self.columns = columns
+        self.n = n
+        self.dtype = dtype
+        self.shape = (n, len(columns))
+        self._rows: dict[bytes, np.ndarray] = {}
+
+    def dot(self, coefficients: np.ndarray) -> np.ndarray:
+        out = np.zeros(self.n, dtype=np.result_type(self.dtype, coefficients.dtype))
+        if not self.columns:
+            return out
+        # in place, one pass over each column (BLAS axpy; faster than the (n, k) gemv)
+        axpy = get_blas_funcs("axpy", (out,))
+        same = out.dtype == self.dtype
+        for column, c in zip(self.columns, coefficients.tolist(), strict=True):
+            if same:
+                out = axpy(column, out, a=c)
+            else:
+                out += c * column
+        return out
+
+    def rows(self, index: np.ndarray) -> np.ndarray:
+        """The rows ``index`` of the columns, (len(index), k), kept (read-only) for the last
+        few index arrays (the contacts' rail dofs: every pass of a step reads them)."""
+        key = index.tobytes()
+        found = self._rows.get(key)
+        if found is None:
+            found = (np.stack([column[index] for column in self.columns], axis=1)
+                     if self.columns else np.zeros((index.size, 0), dtype=self.dtype))
+            self._rows[key] = _freeze(found)
+            while len(self._rows) > _CONTACT_CACHE_SIZE:
+                self._rows.pop(next(iter(self._rows)))
+        return found
+
+    def map(self, operator: sp.spmatrix) -> np.ndarray:
+        """operator @ (the columns stacked), column by column: (operator rows, k)."""
+        if not self.columns:
+            return np.zeros((operator.shape[0], 0), dtype=self.dtype)
+        return np.stack([operator @ column for column in self.columns], axis=1)
 
 
 class _RadauOperator(_StepOperator):
@@ -379,7 +487,7 @@ class _Contacts:
     columns (n, k) of their dofs, with the closures' response to them (n_hanging, k)."""
 
     rows: _RailRows
-    solved: np.ndarray
+    solved: _ColumnSet
     closure: np.ndarray
 
 
@@ -405,7 +513,7 @@ class _RadauContacts:
     mid: _RailRows
     spread_mid: np.ndarray
     spread_end: np.ndarray
-    solved: np.ndarray
+    solved: _ColumnSet
     closure: np.ndarray
 
 
@@ -493,10 +601,12 @@ class DirectTrack:
         self._operators: OrderedDict[float, _StepOperator] = OrderedDict()
         self._static_lu: sla.SuperLU | None = None
         self._static_support: tuple[np.ndarray, np.ndarray] | None = None
-        self._blocks: OrderedDict[tuple[bytes, float], tuple[np.ndarray, np.ndarray]] = \
+        self._blocks: OrderedDict[tuple[bytes, float], tuple[_ColumnSet, np.ndarray]] = \
             OrderedDict()
         self._free: OrderedDict[tuple[int, float], _Free | _RadauFree] = OrderedDict()
         self._rows_cache: OrderedDict[bytes, _RailRows] = OrderedDict()
+        self._radau_kept: OrderedDict[tuple[bytes, bytes, float], _RadauContacts] = \
+            OrderedDict()
         self._active: dict[tuple[bytes, float], np.ndarray] = {}
         self.factorisations = 0
         """K_eff factorisations made (one per step size in use)."""
@@ -576,7 +686,7 @@ class DirectTrack:
         return _Contacts(rows, *self._column_block(rows.columns, op, float))
 
     def _column_block(self, columns: np.ndarray, op: _StepOperator, dtype: type
-                      ) -> tuple[np.ndarray, np.ndarray]:
+                      ) -> tuple[_ColumnSet, np.ndarray]:
         """(step-matrix responses to unit loads on the rail dofs ``columns``, (n, c), their
         closure rows of the hanging sleepers), kept per (columns, h) while reused."""
         key = (columns.tobytes(), op.h)
@@ -587,10 +697,12 @@ class DirectTrack:
             else:
                 unit = np.zeros((self._n, columns.size), dtype=dtype)
                 unit[columns, np.arange(columns.size)] = 1.0
-                solved = op.solve(unit)
-            closure = (self.gap_rows @ solved if self.gap_rows is not None
+                stacked = _freeze(op.solve(unit))
+                solved = _ColumnSet(tuple(_freeze(np.ascontiguousarray(stacked[:, i]))
+                                          for i in range(columns.size)), self._n, dtype)
+            closure = (solved.map(self.gap_rows) if self.gap_rows is not None
                        else np.zeros((0, columns.size), dtype=dtype))
-            block = (_freeze(solved), _freeze(np.asarray(closure)))
+            block = (solved, _freeze(np.asarray(closure)))
             if self.reuse:
                 self._blocks[key] = block
                 if len(self._blocks) > _CONTACT_CACHE_SIZE:
@@ -628,6 +740,13 @@ class DirectTrack:
 
     def _radau_contacts(self, x_mid: np.ndarray, x_end: np.ndarray,
                         op: _StepOperator) -> _RadauContacts:
+        key = (x_mid.tobytes(), x_end.tobytes(), op.h)
+        if self.reuse:
+            # every pass of a step and its compliance read come here with the same positions
+            kept = self._radau_kept.get(key)
+            if kept is not None:
+                self._radau_kept.move_to_end(key)
+                return kept
         rows = self._located(x_end)  # first: an end off the track is named by its own x
         mid = self._located(x_mid)
         columns = np.union1d(mid.columns, rows.columns)
@@ -636,22 +755,44 @@ class DirectTrack:
             spread = np.zeros((columns.size, located.spread.shape[1]))
             spread[np.searchsorted(columns, located.columns)] = located.spread
             spreads.append(_freeze(spread))
-        return _RadauContacts(rows, mid, spreads[0], spreads[1],
-                              *self._column_block(columns, op, complex))
-
-    def _radau_free(self, state: DirectState, op: _RadauOperator) -> _RadauFree:
-        key = (id(state), op.h)
+        found = _RadauContacts(rows, mid, spreads[0], spreads[1],
+                               *self._column_block(columns, op, complex))
         if self.reuse:
-            found = self._free.get(key)
-            if isinstance(found, _RadauFree) and found.state is state and state.frozen:
-                self._free.move_to_end(key)
-                return found
+            self._radau_kept[key] = found
+            if len(self._radau_kept) > _CONTACT_CACHE_SIZE:
+                self._radau_kept.popitem(last=False)
+        return found
+
+    def _radau_kept_free(self, state: DirectState, op: _RadauOperator) -> _RadauFree | None:
+        found = self._free.get((id(state), op.h)) if self.reuse else None
+        if isinstance(found, _RadauFree) and found.state is state and state.frozen:
+            self._free.move_to_end((id(state), op.h))
+            return found
+        return None
+
+    def _radau_free(self, state: DirectState, op: _RadauOperator,
+                    columns: list[int] | None = None) -> _RadauFree:
+        """The free response of ``state`` over the step (kept per (state, h) while reused);
+        the unit columns of the free dofs ``columns`` are solved in the same call (one
+        SuperLU call: each column's numbers are those of a call of its own)."""
+        key = (id(state), op.h)
+        found = self._radau_kept_free(state, op)
+        if found is not None:
+            return found
         k_gain, m_gain = op.history
         rhs = k_gain * (self.K @ state.u) + m_gain * (self.M @ state.v)
         if self.gap_rows is not None and state.support_force.size:
             # the start's support forces enter the first stage with 2/3 (linear over the step)
             rhs = rhs - (op.stage_weights[0] * 2.0 / 3.0) * (self.gap_rows.T @ state.support_force)
-        e = op.solve(rhs)
+        if columns:
+            block = np.zeros((self._n, 1 + len(columns)), dtype=complex)
+            block[:, 0] = rhs
+            block[columns, 1 + np.arange(len(columns))] = 1.0
+            solved = op.solve(block)
+            op.store(columns, solved[:, 1:])
+            e = np.ascontiguousarray(solved[:, 0])
+        else:
+            e = op.solve(rhs)
         d = op.sigma * e - op.ones * state.v
         found = _RadauFree(state, _freeze(state.u + op.to_u(e)),
                            _freeze(state.v + 2.0 * (op.end_row * d).real),
@@ -670,14 +811,47 @@ class DirectTrack:
         op = self._operator(h)
         assert isinstance(op, _RadauOperator)
         x_mid = state.x + (x_end - state.x) / 3.0
+        new_columns: list[int] = []
+        if (self.reuse and (x_mid.tobytes(), x_end.tobytes(), h) not in self._radau_kept
+                and self._radau_kept_free(state, op) is None):
+            # a contact entering a rail element: its new unit columns with the free response
+            # (a SuperLU call costs ~6 ms + ~3.5 ms per right-hand side at 22,234 dofs)
+            end = self._located(x_end)  # first: an end off the track is named by its own x
+            columns = np.union1d(self._located(x_mid).columns, end.columns)
+            new_columns = op.missing(columns)
+        free = self._radau_free(state, op, new_columns)
         contacts = self._radau_contacts(x_mid, x_end, op)
-        free = self._radau_free(state, op)
         w1, w2 = op.stage_weights
         mid_force = (2.0 / 3.0) * state.force + (1.0 / 3.0) * force_end
         load = w1 * (contacts.spread_mid @ mid_force) + w2 * (contacts.spread_end @ force_end)
         # the loads' part of the end values: y = P_21 e_load, u = 2 Re(y), u' = 2 Re(sigma y),
         # u'' = 2 Re(sigma^2 y)
-        y = contacts.solved @ (op.end_row * load)
+        coefficients = op.end_row * load
+        speed = (x_end - state.x) / h
+        if self.gap_rows is None and self.reuse:
+            # the outputs from the contacts' rail dofs alone ((4 P, k) block); the (n,) end
+            # state when first read (the next step, the probes, a copy): a master's repeated
+            # pass of this step costs O(P k), not O(n k)
+            rows = contacts.rows
+            index = rows.dofs.ravel()
+            y_rows = contacts.solved.rows(index) @ coefficients
+            u_rows = (free.u[index] + 2.0 * y_rows.real).reshape(rows.dofs.shape)
+            v_rows = (free.v[index] + 2.0 * (op.sigma * y_rows).real).reshape(rows.dofs.shape)
+            rail_z = np.einsum("pd,pd->p", rows.n, u_rows)
+            rail_vz = (np.einsum("pd,pd->p", rows.n, v_rows)
+                       + speed * np.einsum("pd,pd->p", rows.dn, u_rows))
+
+            def end_values() -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                y = contacts.solved.dot(coefficients)
+                sy = op.sigma * y
+                return (free.u + 2.0 * y.real, free.v + 2.0 * sy.real,
+                        free.a + 2.0 * (op.sigma * sy).real)
+
+            pending = _PendingDirectState(
+                end_values, x=rows.x, force=_freeze(force_end.copy()), speed=_freeze(speed),
+                previous_step=h, support_force=_freeze(np.zeros(0)))
+            return pending, self._outputs(pending, rail_z, rail_vz)
+        y = contacts.solved.dot(coefficients)
         sy = op.sigma * y
         u = free.u + 2.0 * y.real
         v = free.v + 2.0 * sy.real
@@ -692,8 +866,7 @@ class DirectTrack:
             while len(self._active) > _CONTACT_CACHE_SIZE:
                 self._active.pop(next(iter(self._active)))
         new = DirectState(u=u, v=v, a=a, x=contacts.rows.x, force=force_end.copy(),
-                          speed=(x_end - state.x) / h, previous_step=h,
-                          support_force=support).freeze()
+                          speed=speed, previous_step=h, support_force=support).freeze()
         return new, self.outputs(new)
 
     def _radau_compliance(self, x: np.ndarray, speed: np.ndarray, h: float
@@ -706,17 +879,21 @@ class DirectTrack:
         rows = contacts.rows
         w1, w2 = op.stage_weights
         per_force = (w1 / 3.0) * contacts.spread_mid + w2 * contacts.spread_end  # (k, P)
-        response = contacts.solved @ per_force  # (n, P), complex
+        index = rows.dofs.ravel()
+        # the end values' response on the contacts' rail dofs only, (4 P, P), complex
+        response = contacts.solved.rows(index) @ per_force
         d_u, d_v = op.to_u(response), op.to_v(response)
         active = self._active.get((rows.x.tobytes(), h))
         if active is not None and active.any():
             closed = np.linalg.solve(op.support_compliance[np.ix_(active, active)],
                                      op.to_u(contacts.closure[active] @ per_force))
-            d_u = d_u - op.support_u[:, active] @ closed
-            d_v = d_v - op.support_v[:, active] @ closed
-        d_z = np.einsum("pd,pdq->pq", rows.n, d_u[rows.dofs])
-        d_vz = (np.einsum("pd,pdq->pq", rows.n, d_v[rows.dofs])
-                + speed[:, None] * np.einsum("pd,pdq->pq", rows.dn, d_u[rows.dofs]))
+            d_u = d_u - op.support_u[index][:, active] @ closed
+            d_v = d_v - op.support_v[index][:, active] @ closed
+        shape = rows.dofs.shape + (-1,)
+        d_u, d_v = d_u.reshape(shape), d_v.reshape(shape)
+        d_z = np.einsum("pd,pdq->pq", rows.n, d_u)
+        d_vz = (np.einsum("pd,pdq->pq", rows.n, d_v)
+                + speed[:, None] * np.einsum("pd,pdq->pq", rows.dn, d_u))
         return d_z, d_vz
 
     # ------------------------------------------------------------------ outputs
@@ -727,6 +904,10 @@ class DirectTrack:
         rows = self._located(state.x)
         rail_z = rows.value(state.u)
         rail_vz = rows.value(state.v) + state.speed * rows.slope(state.u)
+        return self._outputs(state, rail_z, rail_vz)
+
+    def _outputs(self, state: DirectState, rail_z: np.ndarray, rail_vz: np.ndarray
+                 ) -> TrackOutputs:
         if not self._probe_slices and self.gap_rows is None:
             return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz)
 
@@ -795,7 +976,7 @@ class DirectTrack:
         contacts = self._contacts_at(x_end, op)
         free = self._free_response(state, op)
         load = contacts.rows.spread @ force_end
-        u = free.u + contacts.solved @ load
+        u = free.u + contacts.solved.dot(load)
         support = np.zeros(0)
         if self.gap_rows is not None:
             trial = self.gap_rows @ free.u + contacts.closure @ load
@@ -831,14 +1012,17 @@ class DirectTrack:
         contacts = self._contacts_at(np.asarray(x, dtype=float), op)
         rows = contacts.rows
         speed = np.broadcast_to(np.asarray(speed, dtype=float), rows.x.shape)
-        response = contacts.solved @ rows.spread  # (n, P): K_eff^-1 N^T
+        index = rows.dofs.ravel()
+        # K_eff^-1 N^T on the contacts' rail dofs only, (P, 4, P)
+        response = contacts.solved.rows(index) @ rows.spread
         active = self._active.get((rows.x.tobytes(), h))
         if active is not None and active.any():
             # closed supports: S_A = C_AA^-1 (closure_A - gap_A), their load -r_A^T S_A
             closed = np.linalg.solve(op.support_compliance[np.ix_(active, active)],
                                      contacts.closure[active] @ rows.spread)
-            response = response - op.support_columns[:, active] @ closed
-        d_z = np.einsum("pd,pdq->pq", rows.n, response[rows.dofs])
-        d_dx = np.einsum("pd,pdq->pq", rows.dn, response[rows.dofs])
+            response = response - op.support_columns[index][:, active] @ closed
+        response = response.reshape(rows.dofs.shape + (-1,))
+        d_z = np.einsum("pd,pdq->pq", rows.n, response)
+        d_dx = np.einsum("pd,pdq->pq", rows.dn, response)
         d_vz = op.velocity_gain * d_z + speed[:, None] * d_dx
         return d_z, d_vz
