@@ -144,3 +144,46 @@ def test_a_steps_force_rates_and_speeds_on_floats_equal_the_array_expressions(ci
             assert np.array_equal(new.speed, (x_end - state.x) / h)
             assert np.array_equal(new.force, force) and new.force is not force
             state, x = new, x_end
+
+
+def test_jacobian_getters_read_the_steps_compliance_as_floats(ci_track):
+    """The jacobian.* outputs (their getters read compliance_values, made once per step) are
+    step_compliance()'s entries exactly: before the first step (zeros), after each step, and
+    after a restore to a snapshot taken before a step (that step's values again)."""
+    values, _, _, _ = ci_track("stiff")
+    core = TrackFmuCore(2, default_profile=default_profile_path())
+    for name, value in {**values, "irregularity": "default"}.items():
+        core.set_parameter(name, value)
+    for i, x in enumerate(X0):
+        core.set_input("x", i, x)
+    assert core.exit_initialisation() is None
+    getters = {spec.name: get for spec, get, _ in core.variables()
+               if spec.name.startswith("jacobian.")}
+    assert len(getters) == 8
+
+    def read() -> np.ndarray:
+        return np.array([[[getters[f"jacobian.{out}_force[{i},{j}]"]() for j in (1, 2)]
+                          for i in (1, 2)] for out in ("rail_z", "rail_vz")])
+
+    def expected() -> np.ndarray:
+        return np.array(core.step_compliance())
+
+    assert np.array_equal(read(), np.zeros((2, 2, 2)))
+    saved = None
+    for k in range(1, 4):
+        if k == 2:
+            saved = core.snapshot()
+        for i, x in enumerate(X0):
+            core.set_input("x", i, x + SPEED * H * k)
+            core.set_input("force", i, 90e3 + 1e3 * k)
+        assert core.do_step((k - 1) * H, H) is None
+        assert np.array_equal(read(), expected()) and np.all(read()[0] > 0)
+        if k == 2:
+            second = read()
+    core.restore(saved)
+    assert np.array_equal(read(), expected())
+    for i, x in enumerate(X0):
+        core.set_input("x", i, x + SPEED * H * 2)
+        core.set_input("force", i, 90e3 + 2e3)
+    assert core.do_step(H, H) is None
+    assert np.array_equal(read(), second)

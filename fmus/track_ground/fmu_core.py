@@ -476,6 +476,9 @@ class TrackFmuCore:
         # compliance, for the step-Jacobian outputs (compliance.py)
         self._last_step: tuple[np.ndarray, np.ndarray, float, float] | None = None
         self._step_jacobian: tuple[Any, np.ndarray, np.ndarray] | None = None
+        # the step compliance as Python floats for the jacobian.* getters, with the step and
+        # the kept Jacobian it belongs to (n^2 getters per matrix read it: 512 at 16 contacts)
+        self._compliance_floats: tuple[Any, Any, tuple[list, list]] | None = None
         self._last_jacobian: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
         """The stepper's own Jacobian of the last step, if it has one (affine form)."""
 
@@ -721,6 +724,18 @@ class TrackFmuCore:
             self._step_jacobian = (self._last_step, d_z, d_vz)
         return self._step_jacobian[1], self._step_jacobian[2]
 
+    def compliance_values(self) -> tuple[list[list[float]], list[list[float]]]:
+        """:meth:`step_compliance` as nested lists of floats, made once per step (the getters
+        of the ``jacobian.*`` outputs read them)."""
+        cached = self._compliance_floats
+        if cached is not None and cached[0] is self._last_step and (
+                cached[1] is self._last_jacobian):
+            return cached[2]
+        d_z, d_vz = self.step_compliance()
+        values = (d_z.tolist(), d_vz.tolist())
+        self._compliance_floats = (self._last_step, self._last_jacobian, values)
+        return values
+
     def step_jacobian_declaration(self) -> tuple[list[tuple[str, str, str]], list[str]]:
         """What the FMU declares in its StepJacobian vendor annotation (docs/orchestrator.md,
         "Interface Jacobian"): (output, input, variable holding the derivative) triples; the
@@ -801,7 +816,7 @@ class TrackFmuCore:
                                      "over the last step (end-of-step forces, the state at "
                                      "its start and the positions fixed; compliance.py); 0 "
                                      "before the first step"),
-                        lambda which=which, i=i, j=j: float(self.step_compliance()[which][i, j]),
+                        lambda which=which, i=i, j=j: self.compliance_values()[which][i][j],
                         None)
         probe_text = {
             "rail_at_sleeper": "rail (deflection, no irregularity) above sleeper probe_sleeper",
