@@ -26,7 +26,7 @@ difference / peak after the lead-in, and the relative differences of the peak fo
 displacement above the probe sleeper and peak sleeper acceleration).
 
     python benchmarks/bench_speed.py [--cases paper ci30] [--no-profile] [--no-monolithic]
-        [--acceleration iqn-ils newton] [--baseline-python PATH]
+        [--acceleration iqn-ils newton] [--baseline-python PATH] [--repeats N]
 
 ``--acceleration`` runs the co-simulation once per coupling method given (default: the case's
 own). ``--baseline-python PATH`` makes the ``old`` runs those of another checkout: PATH is
@@ -327,6 +327,9 @@ def main() -> None:
     ap.add_argument("--acceleration", nargs="+", choices=("iqn-ils", "newton", "auto"),
                     default=None)
     ap.add_argument("--baseline-python", default=None)
+    ap.add_argument("--repeats", type=int, default=1,
+                    help="co-simulation runs per path, alternating; the table gives the best "
+                         "(all walls are printed below it)")
     ap.add_argument("--make-case", nargs=3, metavar=("NAME", "DIR", "ACCELERATION"),
                     help=argparse.SUPPRESS)
     ap.add_argument("--job", nargs=5, metavar=("KIND", "CASE", "SETTING", "LEAD_IN", "OUT"),
@@ -379,8 +382,15 @@ def _bench_case(ctx, work: Path, name: str, stop: float, lead_in: float,
     rows = []
     if not args.no_monolithic:
         rows.append(_run(ctx, "monolithic", case_file, "new", 2.5e-5, lead_in))
+    cosim: dict[str, list[dict]] = {"old": [], "new": []}
+    for _ in range(args.repeats):  # alternating, so that both see the same load
+        for variant in ("old", "new"):
+            cosim[variant].append(_run(ctx, "cosim", case_file, variant, 1e-4, lead_in,
+                                       baseline))
     for variant in ("old", "new"):
-        rows.append(_run(ctx, "cosim", case_file, variant, 1e-4, lead_in, baseline))
+        best = min(cosim[variant], key=lambda row: row["wall"])
+        best["walls"] = sorted(row["wall"] for row in cosim[variant])
+        rows.append(best)
     if not args.no_monolithic:
         for variant in ("old", "new"):
             rows.append(_run(ctx, "monolithic", case_file, variant, 1e-4, lead_in,
@@ -405,6 +415,10 @@ def _bench_case(ctx, work: Path, name: str, stop: float, lead_in: float,
         accuracy = _accuracy(row, reference, lead_in) if reference else "- | - | - | -"
         print(f"| {label} | {row['variant']} | {row['wall']:.2f} | {row['wall'] / stop:.2f} "
               f"| {row['steps']} | {row['passes']:.2f} | {accuracy} |")
+    for row in rows:
+        if len(row.get("walls", ())) > 1:
+            print(f"\nco-simulation {row['variant']}: walls of the {len(row['walls'])} runs "
+                  + ", ".join(f"{w:.2f}" for w in row["walls"]) + " s")
     pairs = [(r["kind"], r["setting"]) for r in rows]
     for kind, setting in sorted(set(pairs)):
         same = [r for r in rows if (r["kind"], r["setting"]) == (kind, setting)]
