@@ -25,6 +25,19 @@ def _signatures(module) -> dict[str, list]:
             if hasattr(getattr(module, name), "signatures")}
 
 
+def _initialised_core(ci_track) -> TrackFmuCore:
+    """A 2-contact track core on the CI track (stiff, default irregularity), initialised with
+    the wheels at X0."""
+    values, _, _, _ = ci_track("stiff")
+    core = TrackFmuCore(2, default_profile=default_profile_path())
+    for name, value in {**values, "irregularity": "default"}.items():
+        core.set_parameter(name, value)
+    for i, x in enumerate(X0):
+        core.set_input("x", i, x)
+    assert core.exit_initialisation() is None
+    return core
+
+
 def _iterate_like_a_master(core: TrackFmuCore, steps: int) -> None:
     """Per step: snapshot; pass 0 at the predicted positions (2e-15 m off) with the Jacobian
     read, passes 1 and 2 restored, at the exact positions, other forces; the probes read."""
@@ -56,13 +69,7 @@ def test_no_kernel_is_loaded_or_compiled_after_initialisation(ci_track, monkeypa
     monkeypatch.setenv("RAILCOSIM_REUSE", "1")
     monkeypatch.setenv("RAILCOSIM_NUMBA", "1")
     monkeypatch.setattr(jit, "_LOADED", {})  # fresh dispatchers: no signature from other tests
-    values, _, _, _ = ci_track("stiff")
-    core = TrackFmuCore(2, default_profile=default_profile_path())
-    for name, value in {**values, "irregularity": "default"}.items():
-        core.set_parameter(name, value)
-    for i, x in enumerate(X0):
-        core.set_input("x", i, x)
-    assert core.exit_initialisation() is None
+    core = _initialised_core(ci_track)
     assert core.setup().track.compiled
     module = jit._LOADED["track"]
     assert module is not None
@@ -150,13 +157,7 @@ def test_jacobian_getters_read_the_steps_compliance_as_floats(ci_track):
     """The jacobian.* outputs (their getters read compliance_values, made once per step) are
     step_compliance()'s entries exactly: before the first step (zeros), after each step, and
     after a restore to a snapshot taken before a step (that step's values again)."""
-    values, _, _, _ = ci_track("stiff")
-    core = TrackFmuCore(2, default_profile=default_profile_path())
-    for name, value in {**values, "irregularity": "default"}.items():
-        core.set_parameter(name, value)
-    for i, x in enumerate(X0):
-        core.set_input("x", i, x)
-    assert core.exit_initialisation() is None
+    core = _initialised_core(ci_track)
     getters = {spec.name: get for spec, get, _ in core.variables()
                if spec.name.startswith("jacobian.")}
     assert len(getters) == 8
