@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -86,9 +87,14 @@ def _forces(force: np.ndarray) -> np.ndarray:
     return np.array(force, dtype=float)
 
 
+def _compiled_module() -> ModuleType | None:
+    """``kernels_numba`` through the stable on-disk copy (:mod:`..common.jit`), or None."""
+    return load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
+
+
 def compiled_modal_step() -> Callable[..., tuple[np.ndarray, ...]] | None:
     """The numba kernel with the signature of :func:`modal_step_numpy`, or None."""
-    module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
+    module = _compiled_module()
     if module is None:
         return None
     kernel = module.modal_step
@@ -106,7 +112,7 @@ def compiled_modal_step() -> Callable[..., tuple[np.ndarray, ...]] | None:
 def compiled_modal_state() -> Callable[..., tuple[np.ndarray, ...]] | None:
     """The numba kernel with the arguments of :func:`modal_step_numpy` giving only the state
     part of its result, (q, g, dg/dt, dq/dt), or None."""
-    module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
+    module = _compiled_module()
     if module is None:
         return None
     kernel = module.modal_step
@@ -123,7 +129,7 @@ def compiled_modal_step_jacobian() -> Callable[..., tuple[np.ndarray, ...]] | No
     """The numba kernel of :func:`modal_step_numpy` followed by :func:`modal_jacobian_numpy`
     in one loop (arguments of the first, then wk, wk_rate; returns the seven outputs of the
     first and the three of the second), or None."""
-    module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
+    module = _compiled_module()
     if module is None:
         return None
     kernel = module.modal_step
@@ -143,5 +149,5 @@ def compiled_contact_geometry() -> Callable[..., tuple[np.ndarray, ...]] | None:
     probe_residual, x)`` (``kernels_numba.py``): the contacts' element, rail dofs, shape
     functions, modal rows and residual flexibilities in one call, the numbers of
     ``MovingLoadTrack._geometry``'s numpy path to round-off; or None."""
-    module = load_kernels(Path(__file__).with_name("kernels_numba.py"), "track")
+    module = _compiled_module()
     return None if module is None else module.contact_geometry
