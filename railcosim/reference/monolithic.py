@@ -670,22 +670,6 @@ class SnapshotRows(Sequence[Snapshot]):
                         probes={g: tuple(v) for g, v in zip(PROBE_GROUPS, probes, strict=True)})
 
 
-def _table_values(table: OutputTable, arrays: dict[str, np.ndarray]) -> np.ndarray:
-    """The output table's rows (``OutputTable.row`` of every snapshot) from the compiled
-    run's arrays at once."""
-    values = np.empty((arrays["time"].size, len(table.names)))
-    for j, name in enumerate(table.names):
-        kind, index = table.available[name]
-        if kind == "rail_z":
-            values[:, j] = arrays["rail_deflection"][:, index] + \
-                arrays["irregularity"][:, index]
-        elif kind.startswith("probe:"):
-            values[:, j] = arrays["probes"][:, PROBE_GROUPS.index(kind[6:]), index]
-        else:
-            values[:, j] = arrays[kind][:, index]
-    return values
-
-
 def _result_of(table: OutputTable, arrays: dict[str, np.ndarray], stats: np.ndarray):
     """The Recorder's Result of the compiled run without files (what ``write_results`` with
     no directory returns: the same values, step statistics as ``MonolithicSolver._step_stats``
@@ -711,8 +695,7 @@ def _result_of(table: OutputTable, arrays: dict[str, np.ndarray], stats: np.ndar
             if f.default is MISSING:
                 raise TypeError(f"StepStats.{f.name} has no default")  # pragma: no cover
             steps[f.name] = np.array([f.default] * count)
-    return Result(np.array(times), list(table.names), _table_values(table, arrays), steps,
-                  None)
+    return Result(np.array(times), list(table.names), table.values(arrays), steps, None)
 
 
 def solve_monolithic(case: ReferenceCase, settings: MonolithicSettings | None = None,

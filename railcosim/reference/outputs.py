@@ -131,6 +131,16 @@ def _value(snapshot: Snapshot, kind: str, index: int) -> float:
     return float(getattr(snapshot, kind)[index])
 
 
+def _column(arrays: dict[str, np.ndarray], kind: str, index: int) -> np.ndarray:
+    """:func:`_value` at every output time of a run given as arrays (one row per output
+    time, the fields of :class:`Snapshot`; probes (n_out, 5, 3) in PROBE_GROUPS order)."""
+    if kind == "rail_z":
+        return arrays["rail_deflection"][:, index] + arrays["irregularity"][:, index]
+    if kind.startswith("probe:"):
+        return arrays["probes"][:, PROBE_GROUPS.index(kind[6:]), index]
+    return arrays[kind][:, index]
+
+
 class OutputTable:
     """Column names of a case and the rows of its snapshots."""
 
@@ -160,6 +170,14 @@ class OutputTable:
 
     def row(self, snapshot: Snapshot) -> np.ndarray:
         return np.array([_value(snapshot, kind, index) for kind, index in self._columns])
+
+    def values(self, arrays: dict[str, np.ndarray]) -> np.ndarray:
+        """The rows of every output time at once, from a run given as arrays (see
+        :func:`_column`; the compiled monolithic run's): ``row`` of each snapshot."""
+        values = np.empty((arrays["time"].size, len(self.names)))
+        for j, (kind, index) in enumerate(self._columns):
+            values[:, j] = _column(arrays, kind, index)
+        return values
 
     def series(self, snapshots: Sequence[Snapshot], name: str) -> np.ndarray:
         """Time series of output ``name`` over ``snapshots`` (any available output)."""
