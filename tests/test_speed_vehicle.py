@@ -145,6 +145,8 @@ def test_model_step_runs_the_plan_and_agrees_with_the_reference():
     assert got is not None
     assert np.array_equal(got[0], fast.positions) and np.array_equal(got[1], fast.velocities)
     assert got[2][8:10] == out_fast.contact_force.tolist()
+    # round-off of the other summation order only: measured 8.7e-16 relative (positions) and
+    # 8.3e-17 m/s^2 (accelerations of 1e-3 to 4 m/s^2); the bounds leave room for another BLAS
     np.testing.assert_allclose(fast.positions, slow.positions, rtol=1e-14, atol=0)
     np.testing.assert_allclose(out_fast.accelerations, out_slow.accelerations, rtol=1e-12,
                                atol=1e-9)
