@@ -18,7 +18,10 @@ For each case, every run in its own spawned process (OpenBLAS single-threaded):
   ``max_step`` 1e-4 s, old (``railcosim/reference/monolithic.py`` as of commit BASE_COMMIT,
   read from git) and new;
 * FMU instantiation (instantiate, set up, parameters, initialisation; warm cache, numba's
-  on-disk cache warm after the first run), old and new.
+  on-disk cache warm after the first run), old and new;
+* with ``--warm-process``, each co-simulation run a second time in the same process (numba
+  imported, kernels and modules loaded: what a sweep worker or an interactive session pays
+  from its second run on), printed in its own table.
 
 Printed: wall time, real-time factor (wall / simulated time), passes per step, microseconds
 per pass by part, and accuracy against the tight monolithic run (largest contact-force
@@ -27,6 +30,7 @@ displacement above the probe sleeper and peak sleeper acceleration).
 
     python benchmarks/bench_speed.py [--cases paper ci30] [--no-profile] [--no-monolithic]
         [--acceleration iqn-ils newton] [--baseline-python PATH] [--repeats N]
+        [--warm-process]
 
 ``--acceleration`` runs the co-simulation once per coupling method given (default: the case's
 own). ``--baseline-python PATH`` makes the ``old`` runs those of another checkout: PATH is
@@ -149,6 +153,12 @@ def _job_body(kind: str, case_file: str, variant: str, setting: float, lead_in: 
         row["wall"] = time.perf_counter() - started
         if profiler is not None:
             profiler.disable()
+        elif os.environ.get("BENCH_SPEED_WARM") == "1":
+            # the same run again in this process: numba imported, kernels and modules loaded
+            # (what a sweep worker or an interactive session pays from its second run on)
+            started = time.perf_counter()
+            run_case(case, output_dir=None, progress=False)
+            row["wall_warm"] = time.perf_counter() - started
         steps = len(result.steps["step"])
         row["steps"] = steps
         row["passes"] = result.mean_iterations
@@ -330,6 +340,9 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=1,
                     help="co-simulation runs per path, alternating; the table gives the best "
                          "(all walls are printed below it)")
+    ap.add_argument("--warm-process", action="store_true",
+                    help="also time each co-simulation a second time in the same process "
+                         "(numba imported, kernels loaded): the 'warm process' column")
     ap.add_argument("--make-case", nargs=3, metavar=("NAME", "DIR", "ACCELERATION"),
                     help=argparse.SUPPRESS)
     ap.add_argument("--job", nargs=5, metavar=("KIND", "CASE", "SETTING", "LEAD_IN", "OUT"),
@@ -345,6 +358,8 @@ def main() -> None:
         return
     os.environ["OPENBLAS_NUM_THREADS"] = "1"
     os.environ["OMP_NUM_THREADS"] = "1"
+    if args.warm_process:
+        os.environ["BENCH_SPEED_WARM"] = "1"  # read by the jobs (spawned or baseline)
 
     work = args.work_dir or Path(tempfile.mkdtemp(prefix="bench_speed_"))
     work.mkdir(parents=True, exist_ok=True)
@@ -390,6 +405,8 @@ def _bench_case(ctx, work: Path, name: str, stop: float, lead_in: float,
     for variant in ("old", "new"):
         best = min(cosim[variant], key=lambda row: row["wall"])
         best["walls"] = sorted(row["wall"] for row in cosim[variant])
+        if all("wall_warm" in row for row in cosim[variant]):
+            best["walls_warm"] = sorted(row["wall_warm"] for row in cosim[variant])
         rows.append(best)
     if not args.no_monolithic:
         for variant in ("old", "new"):
@@ -415,6 +432,16 @@ def _bench_case(ctx, work: Path, name: str, stop: float, lead_in: float,
         accuracy = _accuracy(row, reference, lead_in) if reference else "- | - | - | -"
         print(f"| {label} | {row['variant']} | {row['wall']:.2f} | {row['wall'] / stop:.2f} "
               f"| {row['steps']} | {row['passes']:.2f} | {accuracy} |")
+    warm = [row for row in rows if "walls_warm" in row]
+    if warm:
+        print("\nco-simulation, the second run in the same process (warm process: numba "
+              "imported, kernels loaded), best of the runs:\n")
+        print("| path | wall s (all runs) | real-time factor |")
+        print("|---|---|---|")
+        for row in warm:
+            walls = row["walls_warm"]
+            print(f"| {row['variant']} | {walls[0]:.2f} ("
+                  + ", ".join(f"{w:.2f}" for w in walls) + f") | {walls[0] / stop:.2f} |")
     for row in rows:
         if len(row.get("walls", ())) > 1:
             print(f"\nco-simulation {row['variant']}: walls of the {len(row['walls'])} runs "
