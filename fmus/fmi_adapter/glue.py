@@ -60,10 +60,8 @@ the first FMI call of an instance logs the module name.
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 from enum import Enum
 from typing import Any
 
@@ -94,13 +92,16 @@ _CONVERT: dict[str, Callable[[Any], Any]] = {"Real": float, "Integer": int, "Boo
                                               "String": str}
 
 
-@dataclass(frozen=True)
 class _State:
-    """What fmi2GetFMUstate hands out: the mode and the core's snapshot."""
+    """What fmi2GetFMUstate hands out: the mode and the core's snapshot (never changed; a
+    slotted class, not a frozen dataclass: the master saves a state every step)."""
 
-    adapter: str
-    mode: Mode
-    core: Any
+    __slots__ = ("adapter", "mode", "core")
+
+    def __init__(self, adapter: str, mode: Mode, core: Any) -> None:
+        self.adapter = adapter
+        self.mode = mode
+        self.core = core
 
 
 class _Glue:
@@ -114,11 +115,12 @@ class _Glue:
         self.types: dict[int, str] = {}
         self.announced = False
         # the core's own getters and setters by value reference (with the variable's name),
-        # and per (type, value-reference list) the checked entries of the vectorised path
+        # and per type, list length and value-reference list the checked plan of the
+        # vectorised path (_checked)
         self.getters: dict[int, tuple[str, Callable[[], Any]]] = {}
         self.setters: dict[int, tuple[str, Callable[[Any], None]]] = {}
-        self.readers: dict[tuple[str, tuple[Any, ...]], tuple[Any, ...] | None] = {}
-        self.writers: dict[tuple[str, tuple[Any, ...]], tuple[Any, ...] | None] = {}
+        self.readers: dict[str, dict[int, list[tuple[list[Any], Any]]]] = {}
+        self.writers: dict[str, dict[int, list[tuple[list[Any], Any]]]] = {}
 
     def log(self, message: str, status: Fmi2Status) -> None:
         # The FMI logger takes a printf-style format string: escape '%' in our text.
@@ -154,10 +156,15 @@ def attach(slave: Fmi2Slave, core: Any) -> None:
             glue.setters[variable.value_reference] = (spec.name, setter)
         if spec.unit is not None:
             slave.variable_units[spec.name] = spec.unit
+    for name in _CALLBACK_NAMES:
+        setattr(slave, name, _Announcing(slave, name))
 
 
-def _announcing(function: Callable[..., Any]) -> Callable[..., Any]:
-    """``function`` that first logs which adapter copy runs, once per Python slave.
+class _Announcing:
+    """The instance's ``name`` callback until its first FMI call: it logs which adapter copy
+    runs, once per Python slave, and removes every such instance attribute, so that later
+    calls find the class's callbacks directly (pythonfmu's C layer looks the method up by
+    name at every call: ``PyObject_CallMethod``).
 
     Logged from inside the first FMI call rather than at instantiation: pythonfmu 0.7 passes a
     message on only at the end of a call, and one still queued at fmi2FreeInstance (right after
@@ -165,15 +172,23 @@ def _announcing(function: Callable[..., Any]) -> Callable[..., Any]:
     process (docs/hosts.md, "Known pythonfmu 0.7 limitations").
     """
 
-    @functools.wraps(function)
-    def call(self: Fmi2Slave, *args: Any, **kwargs: Any) -> Any:
-        glue: _Glue = self.fmi
+    __slots__ = ("slave", "name")
+
+    def __init__(self, slave: Fmi2Slave, name: str) -> None:
+        self.slave = slave
+        self.name = name
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
+        slave = self.slave
+        instance = vars(slave)
+        for name in _CALLBACK_NAMES:
+            if type(instance.get(name)) is _Announcing:
+                del instance[name]
+        glue: _Glue = slave.fmi
         if not glue.announced:
             glue.announced = True
             glue.info(f"railcosim FMI adapter {ADAPTER_NAME}")
-        return function(self, *args, **kwargs)
-
-    return call
+        return getattr(slave, self.name)(*args, **kwargs)
 
 
 def _read_failed(name: str, fallback: Any, error: Exception) -> str:
@@ -227,32 +242,86 @@ def _set_refusal(glue: _Glue, variable: Any, value: Any) -> str | None:
 
 _CACHE_LIMIT = 64
 """Most value-reference lists per instance and direction that the vectorised path keeps
-checked entries for (a host that calls with ever new lists takes the per-variable path)."""
+checked plans for (a host that calls with ever new lists takes the per-variable path)."""
+
+_EXACT: dict[str, type] = {"Real": float, "Integer": int, "Boolean": bool, "String": str}
+"""The type that ``_CONVERT[kind]`` returns unchanged (in value and type): a value of exactly
+this type skips the conversion call."""
+_EXACT_SET: dict[str, set[type]] = {kind: {exact} for kind, exact in _EXACT.items()}
 
 
-def _checked(cache: dict, kind: str, vrs: Any, entry: Callable[[Any], Any]) -> Any:
-    """The cached entries of the value references `vrs` (a list, as pythonfmu passes them)
-    for the vectorised path, or None if one of them needs the per-variable path's checks
-    (unknown, of another type, not an input: the path that words the error)."""
+_PENDING = object()
+"""A group source not called yet in this fmi2Get call."""
+
+
+class _Failure:
+    """A group source's exception, kept for the variables read from it in the same call."""
+
+    __slots__ = ("error",)
+
+    def __init__(self, error: Exception) -> None:
+        self.error = error
+
+
+def _checked(cache: dict, kind: str, vrs: Any, build: Callable[[_Glue, str, list[Any]], Any],
+             glue: _Glue) -> Any:
+    """The cached plan of the value references `vrs` (a list, as pythonfmu passes them) for
+    the vectorised path, or None if one of them needs the per-variable path's checks
+    (unknown, of another type, not an input: the path that words the error). The plans are
+    kept per type and list length and found by list equality (no key built per call)."""
     if type(vrs) is not list:
         return None
-    key = (kind, tuple(vrs))
+    by_length = cache.get(kind)
     try:
-        return cache[key]
-    except KeyError:
-        pass
-    except TypeError:  # an unhashable value reference
+        if by_length is not None:
+            known = by_length.get(len(vrs))
+            if known is not None:
+                for references, plan in known:
+                    if references == vrs:
+                        return plan
+        plan = build(glue, kind, vrs)
+    except Exception:  # an unhashable or uncomparable value reference: checked one by one
         return None
-    entries: list[tuple[Any, ...]] = []
-    for vr in key[1]:
-        found = entry(vr)
+    if sum(len(known) for lengths in cache.values() for known in lengths.values()) < \
+            _CACHE_LIMIT:
+        cache.setdefault(kind, {}).setdefault(len(vrs), []).append((list(vrs), plan))
+    return plan
+
+
+def _writer_plan(glue: _Glue, kind: str, vrs: list[Any]) -> tuple[Any, ...] | None:
+    """(value reference, name, setter) of each element if all are inputs of this type."""
+    entries = []
+    for vr in vrs:
+        found = glue.setters.get(vr) if (
+            glue.types.get(vr) == kind and vr in glue.slave.vars) else None
         if found is None:
-            break
+            return None
         entries.append((vr, *found))
-    checked = tuple(entries) if len(entries) == len(key[1]) else None
-    if len(cache) < _CACHE_LIMIT:
-        cache[key] = checked
-    return checked
+    return tuple(entries)
+
+
+def _reader_plan(glue: _Glue, kind: str, vrs: list[Any]) -> tuple[Any, ...] | None:
+    """The entries (value reference, name, getter, group slot or -1, group index) of each
+    element if all are variables of this type, the distinct group sources the slots number
+    (grouped getters, :func:`railcosim_fmus.fmi_adapter.spec.grouped`) and, if every
+    element is grouped, its (slot, index) pairs (else None)."""
+    entries = []
+    slots: dict[Any, int] = {}
+    for vr in vrs:
+        found = glue.getters.get(vr) if (
+            glue.types.get(vr) == kind and vr in glue.slave.vars) else None
+        if found is None:
+            return None
+        name, getter = found
+        source = getattr(getter, "group_source", None)
+        index = getattr(getter, "group_index", None)
+        if source is None or type(index) is not int:
+            entries.append((vr, name, getter, -1, 0))
+        else:
+            entries.append((vr, name, getter, slots.setdefault(source, len(slots)), index))
+    picks = None if any(entry[3] < 0 for entry in entries) else tuple(
+        (entry[3], entry[4]) for entry in entries)
+    return tuple(entries), tuple(slots), picks
 
 
 def _set(slave: Fmi2Slave, kind: str, function: str, vrs: Any, values: Any) -> None:
@@ -260,13 +329,13 @@ def _set(slave: Fmi2Slave, kind: str, function: str, vrs: Any, values: Any) -> N
     if glue.mode is not Mode.TERMINATED and type(values) is list:
         # inputs of this type only, checked once per list: no refusal applies before
         # fmi2Terminate (FMI 2.0 4.2.4), so the values go straight to the core's setters
-        entries = _checked(glue.writers, kind, vrs, lambda vr: glue.setters.get(vr) if (
-            glue.types.get(vr) == kind and vr in slave.vars) else None)
+        entries = _checked(glue.writers, kind, vrs, _writer_plan, glue)
         if entries is not None and len(entries) == len(values):
-            convert = _CONVERT[kind]
-            for (vr, name, setter), value in zip(entries, values, strict=True):
+            convert, exact = _CONVERT[kind], _EXACT[kind]
+            for (vr, name, setter), value in zip(entries, values):  # noqa: B905 - same lengths
                 try:
-                    value = convert(value)
+                    if type(value) is not exact:
+                        value = convert(value)
                     try:
                         setter(value)
                     except Exception as error:  # never raise into pythonfmu (fmi2Fatal)
@@ -302,28 +371,75 @@ def _set(slave: Fmi2Slave, kind: str, function: str, vrs: Any, values: Any) -> N
             glue.error(f"{function}: value reference {vr!r} = {value!r} ignored: {error}")
 
 
-def _get(slave: Fmi2Slave, kind: str, function: str, vrs: Any) -> list[Any]:
-    glue: _Glue = slave.fmi
-    fallback = _NOT_READABLE[kind]
-    result: list[Any] = []
-    # variables of this type only, checked once per list: the core's getters directly
-    entries = _checked(glue.readers, kind, vrs, lambda vr: glue.getters.get(vr) if (
-        glue.types.get(vr) == kind and vr in slave.vars) else None)
-    if entries is not None:
-        convert = _CONVERT[kind]
-        for vr, name, getter in entries:
+def _read(glue: _Glue, kind: str, function: str, plan: tuple[Any, ...]) -> list[Any]:
+    """The values of a checked plan (:func:`_reader_plan`): each group source called once,
+    when its first variable is read; each variable's value, fallback and message as its own
+    getter would give them."""
+    entries, sources, picks = plan
+    groups: list[Any]
+    if picks is not None:
+        # every element grouped: the sources in order, then one comprehension; any failure
+        # (a source's exception, an index, a value to convert) takes the loop below, which
+        # reads the same groups again element by element and words the messages
+        groups = []
+        for source in sources:
             try:
+                groups.append(source())
+            except Exception as error:  # each of its variables logs it below
+                groups.append(_Failure(error))
+        try:
+            result = [groups[slot][index] for slot, index in picks]
+        except Exception:  # noqa: S110 - the loop below words it per variable
+            pass
+        else:
+            if set(map(type, result)) <= _EXACT_SET[kind]:
+                return result
+    else:
+        groups = [_PENDING] * len(sources)
+    fallback = _NOT_READABLE[kind]
+    convert, exact = _CONVERT[kind], _EXACT[kind]
+    result = []
+    for vr, name, getter, slot, index in entries:
+        try:
+            if slot < 0:
                 try:
                     value = getter()
                 except Exception as error:  # never raise into pythonfmu (fmi2Fatal)
                     glue.error(_read_failed(name, fallback, error))
                     value = fallback
-                result.append(convert(value))
-            except Exception as error:  # never raise into pythonfmu
-                glue.error(f"{function}: value reference {vr!r} unreadable, {fallback!r} "
-                           f"returned: {error}")
-                result.append(fallback)
-        return result
+            else:
+                group = groups[slot]
+                if group is _PENDING:
+                    try:
+                        group = sources[slot]()
+                    except Exception as error:  # each of its variables logs it below
+                        group = _Failure(error)
+                    groups[slot] = group
+                if type(group) is _Failure:
+                    glue.error(_read_failed(name, fallback, group.error))
+                    value = fallback
+                else:
+                    try:
+                        value = group[index]
+                    except Exception as error:  # never raise into pythonfmu (fmi2Fatal)
+                        glue.error(_read_failed(name, fallback, error))
+                        value = fallback
+            result.append(value if type(value) is exact else convert(value))
+        except Exception as error:  # never raise into pythonfmu
+            glue.error(f"{function}: value reference {vr!r} unreadable, {fallback!r} "
+                       f"returned: {error}")
+            result.append(fallback)
+    return result
+
+
+def _get(slave: Fmi2Slave, kind: str, function: str, vrs: Any) -> list[Any]:
+    glue: _Glue = slave.fmi
+    # variables of this type only, checked once per list: the core's getters directly
+    plan = _checked(glue.readers, kind, vrs, _reader_plan, glue)
+    if plan is not None:
+        return _read(glue, kind, function, plan)
+    fallback = _NOT_READABLE[kind]
+    result: list[Any] = []
     try:
         references = list(vrs)
     except Exception as error:  # never raise into pythonfmu
@@ -511,5 +627,10 @@ def fmi_callbacks(cls: type) -> type:
             do_step.__module__, do_step.__qualname__):
         raise TypeError(f"{cls.__name__}: write 'do_step = adapter.do_step' in the class body")
     for name, function in {"do_step": do_step, **_INSTALLED}.items():
-        setattr(cls, name, _announcing(function))
+        setattr(cls, name, function)  # each instance announces itself first (_Announcing)
     return cls
+
+
+_CALLBACK_NAMES = ("do_step", *_INSTALLED)
+"""The FMI callbacks :func:`fmi_callbacks` installs (and :func:`attach` wraps per instance
+until the first call)."""

@@ -42,6 +42,7 @@ saved state can be restored any number of times.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import os
 from collections.abc import Callable, Mapping
@@ -49,7 +50,7 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any, Protocol
 
 import numpy as np
-from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
+from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec, grouped
 
 from ..common.errors import ParameterError
 from ..common.jit import numba_wanted
@@ -503,14 +504,18 @@ class VehicleFmuCore:
         return run.first_wheel_position + travelled - self._variant.wheel_lag(
             self._run.parameter_values, index)
 
-    def _position(self, dof: int) -> float:
-        return self._value_list()[dof]
+    def _contact_positions(self) -> list[float]:
+        """x of every wheel at the current time (m): :meth:`contact_position` of each, the
+        group source of the ``contact[i].x`` getters."""
+        run = self._run
+        travelled = run.speed * (run.time - run.start_time)
+        lag, values = self._variant.wheel_lag, run.parameter_values
+        return [run.first_wheel_position + travelled - lag(values, index)
+                for index in range(self._wheelset_count)]
 
-    def _velocity(self, dof: int) -> float:
-        return self._value_list()[self._ndof + dof]
-
-    def _acceleration(self, dof: int) -> float:
-        return self._value_list()[2 * self._ndof + 2 * self._wheelset_count + dof]
+    def _jacobian_values(self) -> list[float]:
+        """The step-Jacobian outputs, the group source of the ``jacobian.*`` getters."""
+        return self._step_jacobian.values()
 
     @property
     def _ndof(self) -> int:
@@ -731,6 +736,9 @@ class VehicleFmuCore:
         """All FMU variables with their getter and setter (None for outputs)."""
         n = self._wheelset_count
         table: list[tuple[VariableSpec, Callable[[], float], Callable | None]] = []
+        # the outputs read every step are grouped getters (spec.grouped): the adapter calls
+        # each source once per fmi2GetReal; indices into _value_list's [q, q', F, delta, q'']
+        values, ndof = self._value_list, self._ndof
 
         # getter: Callable[..., float] because mypy cannot infer the lambdas below, which bind
         # loop values as default arguments, against Callable[[], float]
@@ -794,7 +802,7 @@ class VehicleFmuCore:
                     "(irregularity included, downward positive)",
                 ),
                 lambda i=i: float(self._run.rail_z[i]),
-                lambda value, i=i: self._set_rail_z(i, value),
+                functools.partial(self._set_rail_z, i),
             )
             add(
                 VariableSpec(
@@ -803,7 +811,7 @@ class VehicleFmuCore:
                     "step (cubic Hermite rail motion within the step)",
                 ),
                 lambda i=i: float(self._run.rail_vz[i]),
-                lambda value, i=i: self._set_rail_vz(i, value),
+                functools.partial(self._set_rail_vz, i),
             )
         for i in range(n):
             c = f"contact[{i + 1}]"
@@ -812,7 +820,7 @@ class VehicleFmuCore:
                     f"{c}.x", "output", "continuous", "m",
                     f"Longitudinal position of wheel {i + 1} on the track",
                 ),
-                lambda i=i: self.contact_position(i),
+                grouped(self._contact_positions, i),
                 None,
             )
             add(
@@ -820,7 +828,7 @@ class VehicleFmuCore:
                     f"{c}.force", "output", "continuous", "N",
                     f"Wheel-rail contact force of wheel {i + 1}, positive in compression",
                 ),
-                lambda i=i: self._value_list()[2 * self._ndof + i],
+                grouped(values, 2 * ndof + i),
                 None,
             )
             add(
@@ -828,7 +836,7 @@ class VehicleFmuCore:
                     f"{c}.compression", "output", "continuous", "m",
                     f"Hertz compression wheel z - rail z of wheel {i + 1} (negative: no contact)",
                 ),
-                lambda i=i: self._value_list()[2 * self._ndof + n + i],
+                grouped(values, 2 * ndof + n + i),
                 None,
             )
         for which, (quantity, unit) in enumerate((("rail_z", "N/m"), ("rail_vz", "N.s/m"))):
@@ -842,51 +850,51 @@ class VehicleFmuCore:
                             "the last step (end-of-step values, the state at its start "
                             "fixed; fmus/vehicle/jacobian.py); 0 before the first step",
                         ),
-                        lambda k=(which * n + i) * n + j: self._step_jacobian.values()[k],
+                        grouped(self._jacobian_values, (which * n + i) * n + j),
                         None,
                     )
         wheel_dofs = [int(dof) for dof in self.model().wheel_index]
+        acceleration = 2 * ndof + 2 * n  # offsets of q, q', q'' in _value_list: 0, ndof, this
         for i in range(n):
             w = f"wheel[{i + 1}]"
             dof = wheel_dofs[i]
-            for suffix, unit, kind, getter in (
-                ("z", "m", "displacement", self._position),
-                ("vz", "m/s", "velocity", self._velocity),
-                ("az", "m/s2", "acceleration", self._acceleration),
+            for suffix, unit, kind, offset in (
+                ("z", "m", "displacement", 0),
+                ("vz", "m/s", "velocity", ndof),
+                ("az", "m/s2", "acceleration", acceleration),
             ):
                 add(
                     VariableSpec(
                         f"{w}.{suffix}", "output", "continuous", unit,
                         f"Vertical {kind} of unsprung mass {i + 1} (downward positive)",
                     ),
-                    lambda getter=getter, dof=dof: getter(dof),
+                    grouped(values, offset + dof),
                     None,
                 )
         for body in self._variant.bodies():
             noun, bounce = body.noun, body.bounce_dof
             outputs = [
                 ("z", "m", f"Vertical displacement of the {noun} centre (downward positive)",
-                 bounce, self._position),
-                ("vz", "m/s", f"Vertical velocity of the {noun} centre", bounce,
-                 self._velocity),
+                 bounce, 0),
+                ("vz", "m/s", f"Vertical velocity of the {noun} centre", bounce, ndof),
                 ("az", "m/s2", f"Vertical acceleration of the {noun} centre", bounce,
-                 self._acceleration),
+                 acceleration),
             ]
             if body.pitch_dof is not None:
                 pitch, capital = body.pitch_dof, noun[:1].upper() + noun[1:]
                 outputs += [
                     ("pitch", "rad",
                      f"{capital} pitch angle, positive when the leading end moves down",
-                     pitch, self._position),
-                    ("pitch_rate", "rad/s", f"{capital} pitch rate", pitch, self._velocity),
+                     pitch, 0),
+                    ("pitch_rate", "rad/s", f"{capital} pitch rate", pitch, ndof),
                     ("pitch_acceleration", "rad/s2", f"{capital} pitch acceleration", pitch,
-                     self._acceleration),
+                     acceleration),
                 ]
-            for suffix, unit, description, dof, getter in outputs:
+            for suffix, unit, description, dof, offset in outputs:
                 add(
                     VariableSpec(f"{body.prefix}.{suffix}", "output", "continuous", unit,
                                  description),
-                    lambda getter=getter, dof=dof: getter(dof),
+                    grouped(values, offset + dof),
                     None,
                 )
         return table
