@@ -387,8 +387,10 @@ def _read(glue: _Glue, kind: str, function: str, plan: tuple[Any, ...]) -> list[
                 groups.append(source())
             except Exception as error:  # each of its variables logs it below
                 groups.append(_Failure(error))
+        result = []
         try:
-            result = [groups[slot][index] for slot, index in picks]
+            for slot, index in picks:  # (a loop: cheaper than a comprehension in 3.11)
+                result.append(groups[slot][index])
         except Exception:  # noqa: S110 - the loop below words it per variable
             pass
         else:

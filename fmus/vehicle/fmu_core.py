@@ -268,16 +268,20 @@ class _Runtime:
     rail at the start time and starts from the static equilibrium on them."""
 
     def copy(self) -> _Runtime:
-        """Independent copy for a snapshot: the dictionaries and the input arrays (changed in
-        place by the setters) are copied; ``state`` is shared, since its arrays are read-only
-        (:func:`_frozen_state`). Field by field, not ``dataclasses.replace`` (a few times
-        cheaper again: the master takes a snapshot every step and restores it every pass)."""
+        """Independent copy for a snapshot: the input arrays (changed in place by the setters)
+        are copied; ``state`` is shared, since its arrays are read-only
+        (:func:`_frozen_state`). The parameter dictionaries and the rail at the current time
+        change in place only before initialisation (the parameter setters refuse after it, the
+        steps assign new rail arrays): copied then, shared once initialised. Field by field,
+        not ``dataclasses.replace`` (a few times cheaper again: the master takes a snapshot
+        every step and restores it every pass)."""
         new = object.__new__(_Runtime)
         new.__dict__.update(self.__dict__)
-        new.parameter_values = dict(self.parameter_values)
-        new.wheel_values = dict(self.wheel_values)
         new.rail_z, new.rail_vz = self.rail_z.copy(), self.rail_vz.copy()
-        new.rail_now_z, new.rail_now_vz = self.rail_now_z.copy(), self.rail_now_vz.copy()
+        if not self.initialised:
+            new.parameter_values = dict(self.parameter_values)
+            new.wheel_values = dict(self.wheel_values)
+            new.rail_now_z, new.rail_now_vz = self.rail_now_z.copy(), self.rail_now_vz.copy()
         return new
 
 
@@ -344,6 +348,8 @@ class VehicleFmuCore:
         self._values: list[float] | None = None
         """The outputs at the current time as floats: [q, q', force, compression, q'']."""
         self._setup: _StepSetup | None = None
+        self._lags: tuple[dict[str, float], list[float]] | None = None
+        """The wheel lags behind wheel 1 and the parameter values they are for."""
         """Prepared for the current parameters (None: to prepare; reset by every setter)."""
         self.whole_step = True
         """Step with the whole-step plan (False: the previous path, for comparisons)."""
@@ -427,6 +433,7 @@ class VehicleFmuCore:
         self._require_not_initialised(name)
         self._run.parameter_values[name] = float(value)
         self._setup = None
+        self._lags = None
         self._invalidate()
 
     def _set_speed(self, value: float) -> None:
@@ -505,13 +512,21 @@ class VehicleFmuCore:
             self._run.parameter_values, index)
 
     def _contact_positions(self) -> list[float]:
-        """x of every wheel at the current time (m): :meth:`contact_position` of each, the
-        group source of the ``contact[i].x`` getters."""
+        """x of every wheel at the current time (m): :meth:`contact_position` of each (the same
+        operations), the group source of the ``contact[i].x`` getters. The wheel lags are kept
+        with the parameter dictionary they were computed from (changed in place only by
+        ``_set_parameter``, which forgets them)."""
         run = self._run
-        travelled = run.speed * (run.time - run.start_time)
-        lag, values = self._variant.wheel_lag, run.parameter_values
-        return [run.first_wheel_position + travelled - lag(values, index)
-                for index in range(self._wheelset_count)]
+        lags = self._lags
+        if lags is None or lags[0] is not run.parameter_values:
+            values = run.parameter_values
+            lags = self._lags = (values, [self._variant.wheel_lag(values, index)
+                                          for index in range(self._wheelset_count)])
+        start = run.first_wheel_position + run.speed * (run.time - run.start_time)
+        positions = []
+        for lag in lags[1]:  # a loop: cheaper than a comprehension in Python 3.11
+            positions.append(start - lag)
+        return positions
 
     def _jacobian_values(self) -> list[float]:
         """The step-Jacobian outputs, the group source of the ``jacobian.*`` getters."""

@@ -175,6 +175,7 @@ class StepPlan:
             if values[-1] != 0.0:
                 return None
             values.pop()
+            result.setflags(write=False)  # q and v, views of it, are read-only with it
             q, v = result[:ndof], result[ndof:2 * ndof]
         else:
             rails = (z0.tolist(), vz0.tolist(), z1.tolist(), vz1.tolist())
@@ -186,10 +187,10 @@ class StepPlan:
                 return None
             values = got
             q, v = np.array(values[:ndof]), np.array(values[ndof:2 * ndof])
+            q.setflags(write=False)  # (setflags: cheaper than through .flags)
+            v.setflags(write=False)
         if max(values[2 * ndof + n:2 * ndof + 2 * n]) > self.max_compression:
             return None
-        q.flags.writeable = False
-        v.flags.writeable = False
         return q, v, values
 
     def tangent(self, positions: np.ndarray, velocities: np.ndarray, z0: np.ndarray,
