@@ -163,5 +163,6 @@ class StepJacobianRecord:
         getters' cache)."""
         if self._values is None:
             d_z, d_vz = self.matrices()
-            self._values = [*np.ravel(d_z).tolist(), *np.ravel(d_vz).tolist()]
+            # (the arrays' own ravel: np.ravel's Python wrapper costs as much again)
+            self._values = d_z.ravel().tolist() + d_vz.ravel().tolist()
         return self._values
