@@ -13,7 +13,17 @@ A project FMU script is a pythonfmu slave class that builds an FMI-free *core* a
 
 The core provides ``variables()`` (``(VariableSpec, getter, setter or None)`` triples),
 ``setup_experiment(t0)``, ``exit_initialisation() -> reason | None``,
-``do_step(t, h) -> reason | None``, ``snapshot()`` and ``restore(snapshot)``.
+``do_step(t, h) -> reason | None``, ``snapshot()`` and ``restore(snapshot)``. A getter made
+with :func:`railcosim_fmus.fmi_adapter.spec.grouped` (attributes ``group_source``,
+``group_index``) is read by group: an fmi2Get call of a list of value references calls each
+distinct source once and indexes it (same value as the getter; a failing source gives each of
+its variables the fallback and its own logged message, as their getters would).
+
+Per call (pythonfmu 0.7's C layer looks each callback up by name, ``PyObject_CallMethod``,
+then converts a list of Python ints in, a list of Python floats out): the class's callbacks
+are this module's plain functions; the checked plan of a value-reference list is found by
+list equality among the plans of that type and length; values of exactly the FMI type skip
+the conversion call.
 
 FMI 2.0 state machine (standard, section 4.2.4), tracked here once for both FMUs:
 instantiated -> (fmi2SetupExperiment) -> fmi2EnterInitializationMode -> initialization mode ->
@@ -55,7 +65,8 @@ something that is not a state of this FMU is refused and changes nothing.
 Versioning: ``railcosim.build.fmubuild`` packs this package under
 ``railcosim_fmus.fmi_adapter_<fingerprint>`` (a hash of its source) and points the packed imports
 there, so two FMUs built from different versions of the glue each run their own in one process;
-the first FMI call of an instance logs the module name.
+the first FMI call of an instance logs the module name (through per-instance stand-ins that
+:func:`attach` installs and the first call removes).
 """
 
 from __future__ import annotations
