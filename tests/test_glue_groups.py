@@ -43,6 +43,10 @@ class _CountedCore:
             for k in range(4):  # index 3 is past the end: an IndexError of its own
                 table.append((VariableSpec(f"{which}{k}", "output", "continuous", None, ""),
                               grouped(source, k), None))
+        odd = lambda: self.values["a"][1]  # noqa: E731 - attributes set by hand, as a core may
+        odd.group_source, odd.group_index = self._source("a"), np.int64(1)
+        table.append((VariableSpec("a1_numpy_index", "output", "continuous", None, ""), odd,
+                      None))
         table.append((VariableSpec("plain", "output", "continuous", None, ""),
                       lambda: self.u * 2.0, None))
         table.append((VariableSpec("u", "input", "continuous", None, ""),
@@ -123,6 +127,8 @@ def test_each_group_source_is_called_once_per_get_and_gives_the_per_variable_val
     assert fast.core.calls == {"a": 1, "b": 1} and slow.core.calls == {"a": 3, "b": 3}
     fast.get_real(list(refs))
     assert fast.core.calls == {"a": 2, "b": 2}  # again once each, from the cached plan
+    assert fast.get_real([vr["a1_numpy_index"], vr["b0"]]) == [-2.25, 3.0]  # by group too
+    assert fast.core.calls == {"a": 3, "b": 3}
 
     for slave in (fast, slow):
         slave.core.fail["a"] = ZeroDivisionError("no a today")
@@ -130,11 +136,11 @@ def test_each_group_source_is_called_once_per_get_and_gives_the_per_variable_val
     assert repr(a) == repr(b) and [math.isnan(x) for x in a[1:4:2]] == [True, True]
     assert fast_log == slow_log and len(fast_log) == 3  # a0, a2, a1: each its own message
     assert all("reading a" in m and "failed, nan returned: no a today" in m for m in fast_log)
-    assert fast.core.calls["a"] == 3  # once for the three variables
+    assert fast.core.calls["a"] == 4  # once for the three variables
     refs = [vr["a0"], vr["b0"], vr["a1"]]  # every element grouped: the comprehension first
     (a, b), fast_log, slow_log = read()
     assert repr(a) == repr(b) == repr([float("nan"), 3.0, float("nan")])
-    assert fast_log == slow_log and len(fast_log) == 2 and fast.core.calls["a"] == 4
+    assert fast_log == slow_log and len(fast_log) == 2 and fast.core.calls["a"] == 5
 
     for slave in (fast, slow):
         slave.core.fail.clear()

@@ -72,6 +72,7 @@ the first FMI call of an instance logs the module name (through per-instance sta
 from __future__ import annotations
 
 import math
+import operator
 from collections.abc import Callable
 from enum import Enum
 from typing import Any
@@ -325,11 +326,14 @@ def _reader_plan(glue: _Glue, kind: str, vrs: list[Any]) -> tuple[Any, ...] | No
             return None
         name, getter = found
         source = getattr(getter, "group_source", None)
-        index = getattr(getter, "group_index", None)
-        if source is None or type(index) is not int:
-            entries.append((vr, name, getter, -1, 0))
-        else:
-            entries.append((vr, name, getter, slots.setdefault(source, len(slots)), index))
+        slot = -1
+        if source is not None:
+            try:  # an integer index (numpy's too) and a hashable source, else read it alone
+                index = operator.index(getattr(getter, "group_index", None))
+                slot = slots.setdefault(source, len(slots))
+            except TypeError:
+                slot = -1
+        entries.append((vr, name, getter, slot, index if slot >= 0 else 0))
     picks = None if any(entry[3] < 0 for entry in entries) else tuple(
         (entry[3], entry[4]) for entry in entries)
     return tuple(entries), tuple(slots), picks
