@@ -326,10 +326,11 @@ def _reader_plan(glue: _Glue, kind: str, vrs: list[Any]) -> tuple[Any, ...] | No
             return None
         name, getter = found
         source = getattr(getter, "group_source", None)
+        given: Any = getattr(getter, "group_index", None)
         slot = -1
         if source is not None:
             try:  # an integer index (numpy's too) and a hashable source, else read it alone
-                index = operator.index(getattr(getter, "group_index", None))
+                index = operator.index(given)
                 slot = slots.setdefault(source, len(slots))
             except TypeError:
                 slot = -1
