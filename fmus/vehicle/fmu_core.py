@@ -42,6 +42,7 @@ saved state can be restored any number of times.
 from __future__ import annotations
 
 import copy
+import functools
 import math
 import os
 from collections.abc import Callable, Mapping
@@ -49,7 +50,7 @@ from dataclasses import dataclass, field, fields, replace
 from typing import Any, Protocol
 
 import numpy as np
-from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
+from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec, grouped
 
 from ..common.errors import ParameterError
 from ..common.jit import numba_wanted
@@ -267,16 +268,20 @@ class _Runtime:
     rail at the start time and starts from the static equilibrium on them."""
 
     def copy(self) -> _Runtime:
-        """Independent copy for a snapshot: the dictionaries and the input arrays (changed in
-        place by the setters) are copied; ``state`` is shared, since its arrays are read-only
-        (:func:`_frozen_state`). Field by field, not ``dataclasses.replace`` (a few times
-        cheaper again: the master takes a snapshot every step and restores it every pass)."""
+        """Independent copy for a snapshot: the input arrays (changed in place by the setters)
+        are copied; ``state`` is shared, since its arrays are read-only
+        (:func:`_frozen_state`). The parameter dictionaries and the rail at the current time
+        change in place only before initialisation (the parameter setters refuse after it, the
+        steps assign new rail arrays): copied then, shared once initialised. Field by field,
+        not ``dataclasses.replace`` (a few times cheaper again: the master takes a snapshot
+        every step and restores it every pass)."""
         new = object.__new__(_Runtime)
         new.__dict__.update(self.__dict__)
-        new.parameter_values = dict(self.parameter_values)
-        new.wheel_values = dict(self.wheel_values)
         new.rail_z, new.rail_vz = self.rail_z.copy(), self.rail_vz.copy()
-        new.rail_now_z, new.rail_now_vz = self.rail_now_z.copy(), self.rail_now_vz.copy()
+        if not self.initialised:
+            new.parameter_values = dict(self.parameter_values)
+            new.wheel_values = dict(self.wheel_values)
+            new.rail_now_z, new.rail_now_vz = self.rail_now_z.copy(), self.rail_now_vz.copy()
         return new
 
 
@@ -343,6 +348,8 @@ class VehicleFmuCore:
         self._values: list[float] | None = None
         """The outputs at the current time as floats: [q, q', force, compression, q'']."""
         self._setup: _StepSetup | None = None
+        self._lags: tuple[dict[str, float], list[float]] | None = None
+        """The wheel lags behind wheel 1 and the parameter values they are for."""
         """Prepared for the current parameters (None: to prepare; reset by every setter)."""
         self.whole_step = True
         """Step with the whole-step plan (False: the previous path, for comparisons)."""
@@ -426,6 +433,7 @@ class VehicleFmuCore:
         self._require_not_initialised(name)
         self._run.parameter_values[name] = float(value)
         self._setup = None
+        self._lags = None
         self._invalidate()
 
     def _set_speed(self, value: float) -> None:
@@ -503,14 +511,26 @@ class VehicleFmuCore:
         return run.first_wheel_position + travelled - self._variant.wheel_lag(
             self._run.parameter_values, index)
 
-    def _position(self, dof: int) -> float:
-        return self._value_list()[dof]
+    def _contact_positions(self) -> list[float]:
+        """x of every wheel at the current time (m): :meth:`contact_position` of each (the same
+        operations), the group source of the ``contact[i].x`` getters. The wheel lags are kept
+        with the parameter dictionary they were computed from (changed in place only by
+        ``_set_parameter``, which forgets them)."""
+        run = self._run
+        lags = self._lags
+        if lags is None or lags[0] is not run.parameter_values:
+            values = run.parameter_values
+            lags = self._lags = (values, [self._variant.wheel_lag(values, index)
+                                          for index in range(self._wheelset_count)])
+        start = run.first_wheel_position + run.speed * (run.time - run.start_time)
+        positions = []
+        for lag in lags[1]:  # a loop: cheaper than a comprehension in Python 3.11
+            positions.append(start - lag)
+        return positions
 
-    def _velocity(self, dof: int) -> float:
-        return self._value_list()[self._ndof + dof]
-
-    def _acceleration(self, dof: int) -> float:
-        return self._value_list()[2 * self._ndof + 2 * self._wheelset_count + dof]
+    def _jacobian_values(self) -> list[float]:
+        """The step-Jacobian outputs, the group source of the ``jacobian.*`` getters."""
+        return self._step_jacobian.values()
 
     @property
     def _ndof(self) -> int:
@@ -731,6 +751,9 @@ class VehicleFmuCore:
         """All FMU variables with their getter and setter (None for outputs)."""
         n = self._wheelset_count
         table: list[tuple[VariableSpec, Callable[[], float], Callable | None]] = []
+        # the outputs read every step are grouped getters (spec.grouped): the adapter calls
+        # each source once per fmi2GetReal; indices into _value_list's [q, q', F, delta, q'']
+        values, ndof = self._value_list, self._ndof
 
         # getter: Callable[..., float] because mypy cannot infer the lambdas below, which bind
         # loop values as default arguments, against Callable[[], float]
@@ -794,7 +817,7 @@ class VehicleFmuCore:
                     "(irregularity included, downward positive)",
                 ),
                 lambda i=i: float(self._run.rail_z[i]),
-                lambda value, i=i: self._set_rail_z(i, value),
+                functools.partial(self._set_rail_z, i),
             )
             add(
                 VariableSpec(
@@ -803,7 +826,7 @@ class VehicleFmuCore:
                     "step (cubic Hermite rail motion within the step)",
                 ),
                 lambda i=i: float(self._run.rail_vz[i]),
-                lambda value, i=i: self._set_rail_vz(i, value),
+                functools.partial(self._set_rail_vz, i),
             )
         for i in range(n):
             c = f"contact[{i + 1}]"
@@ -812,7 +835,7 @@ class VehicleFmuCore:
                     f"{c}.x", "output", "continuous", "m",
                     f"Longitudinal position of wheel {i + 1} on the track",
                 ),
-                lambda i=i: self.contact_position(i),
+                grouped(self._contact_positions, i),
                 None,
             )
             add(
@@ -820,7 +843,7 @@ class VehicleFmuCore:
                     f"{c}.force", "output", "continuous", "N",
                     f"Wheel-rail contact force of wheel {i + 1}, positive in compression",
                 ),
-                lambda i=i: self._value_list()[2 * self._ndof + i],
+                grouped(values, 2 * ndof + i),
                 None,
             )
             add(
@@ -828,7 +851,7 @@ class VehicleFmuCore:
                     f"{c}.compression", "output", "continuous", "m",
                     f"Hertz compression wheel z - rail z of wheel {i + 1} (negative: no contact)",
                 ),
-                lambda i=i: self._value_list()[2 * self._ndof + n + i],
+                grouped(values, 2 * ndof + n + i),
                 None,
             )
         for which, (quantity, unit) in enumerate((("rail_z", "N/m"), ("rail_vz", "N.s/m"))):
@@ -842,51 +865,51 @@ class VehicleFmuCore:
                             "the last step (end-of-step values, the state at its start "
                             "fixed; fmus/vehicle/jacobian.py); 0 before the first step",
                         ),
-                        lambda k=(which * n + i) * n + j: self._step_jacobian.values()[k],
+                        grouped(self._jacobian_values, (which * n + i) * n + j),
                         None,
                     )
         wheel_dofs = [int(dof) for dof in self.model().wheel_index]
+        acceleration = 2 * ndof + 2 * n  # offsets of q, q', q'' in _value_list: 0, ndof, this
         for i in range(n):
             w = f"wheel[{i + 1}]"
             dof = wheel_dofs[i]
-            for suffix, unit, kind, getter in (
-                ("z", "m", "displacement", self._position),
-                ("vz", "m/s", "velocity", self._velocity),
-                ("az", "m/s2", "acceleration", self._acceleration),
+            for suffix, unit, kind, offset in (
+                ("z", "m", "displacement", 0),
+                ("vz", "m/s", "velocity", ndof),
+                ("az", "m/s2", "acceleration", acceleration),
             ):
                 add(
                     VariableSpec(
                         f"{w}.{suffix}", "output", "continuous", unit,
                         f"Vertical {kind} of unsprung mass {i + 1} (downward positive)",
                     ),
-                    lambda getter=getter, dof=dof: getter(dof),
+                    grouped(values, offset + dof),
                     None,
                 )
         for body in self._variant.bodies():
             noun, bounce = body.noun, body.bounce_dof
             outputs = [
                 ("z", "m", f"Vertical displacement of the {noun} centre (downward positive)",
-                 bounce, self._position),
-                ("vz", "m/s", f"Vertical velocity of the {noun} centre", bounce,
-                 self._velocity),
+                 bounce, 0),
+                ("vz", "m/s", f"Vertical velocity of the {noun} centre", bounce, ndof),
                 ("az", "m/s2", f"Vertical acceleration of the {noun} centre", bounce,
-                 self._acceleration),
+                 acceleration),
             ]
             if body.pitch_dof is not None:
                 pitch, capital = body.pitch_dof, noun[:1].upper() + noun[1:]
                 outputs += [
                     ("pitch", "rad",
                      f"{capital} pitch angle, positive when the leading end moves down",
-                     pitch, self._position),
-                    ("pitch_rate", "rad/s", f"{capital} pitch rate", pitch, self._velocity),
+                     pitch, 0),
+                    ("pitch_rate", "rad/s", f"{capital} pitch rate", pitch, ndof),
                     ("pitch_acceleration", "rad/s2", f"{capital} pitch acceleration", pitch,
-                     self._acceleration),
+                     acceleration),
                 ]
-            for suffix, unit, description, dof, getter in outputs:
+            for suffix, unit, description, dof, offset in outputs:
                 add(
                     VariableSpec(f"{body.prefix}.{suffix}", "output", "continuous", unit,
                                  description),
-                    lambda getter=getter, dof=dof: getter(dof),
+                    grouped(values, offset + dof),
                     None,
                 )
         return table
