@@ -70,6 +70,7 @@ from .kernels import (
     compiled_modal_step_jacobian,
     modal_jacobian_numpy,
     modal_step_numpy,
+    probe_outputs_numpy,
 )
 from .modal import ModalModel, exponential_step_coefficients, quadratic_step_coefficient
 from .rail import ModalRail, RailLocation
@@ -193,17 +194,27 @@ class TrackOutputs:
         rail_z: (n_contacts,) rail deflection under each contact, m (irregularity excluded).
         rail_vz: (n_contacts,) its total time derivative following the contact, m/s.
         probes: name -> dict with 'z' (m), 'v' (m/s), 'a' (m/s^2) arrays for the probe points;
-            computed on first access if the outputs were made with ``probe_source`` (the same
-            numbers as if computed at once: the state they come from is read-only).
+            computed on first access if the outputs were made with ``probe_source`` or
+            ``probe_stack`` (the same numbers as if computed at once: the state they come
+            from is read-only).
+
+    ``probe_stack``: a function giving the probe outputs of all points stacked, (z, v, a)
+    (k,) each, cut into the groups of ``probes`` by ``probe_slices`` (name -> slice).
     """
 
     def __init__(self, rail_z: np.ndarray, rail_vz: np.ndarray, probes: dict | None = None,
                  probe_source: Callable[[], dict] | None = None,
-                 jacobian: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+                 jacobian: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
+                 probe_stack: Callable[[], tuple[np.ndarray, ...]] | None = None,
+                 probe_slices: dict[str, slice] | None = None) -> None:
         self.rail_z = rail_z
         self.rail_vz = rail_vz
-        self._probes = probes if probes is not None or probe_source is not None else {}
+        lazy = probe_source is not None or probe_stack is not None
+        self._probes = probes if probes is not None or lazy else {}
         self._probe_source = probe_source
+        self._stack_source = probe_stack
+        self._stack: tuple[np.ndarray, ...] | None = None
+        self._slices = probe_slices
         self.jacobian = jacobian
         """None, or a function giving the step's (d rail_z / d F, d rail_vz / d F) (the
         stepper's affine form of the step, ``MovingLoadTrack(affine=True)``; the same matrices
@@ -212,15 +223,35 @@ class TrackOutputs:
     @property
     def probes(self) -> dict:
         if self._probes is None:
-            assert self._probe_source is not None
-            self._probes = self._probe_source()
-            self._probe_source = None
+            if self._probe_source is not None:
+                self._probes = self._probe_source()
+                self._probe_source = None
+            else:
+                z, v, a = self._stacked()
+                assert self._slices is not None
+                self._probes = {name: {"z": z[cut], "v": v[cut], "a": a[cut]}
+                                for name, cut in self._slices.items()}
         return self._probes
+
+    def _stacked(self) -> tuple[np.ndarray, ...]:
+        if self._stack is None:
+            assert self._stack_source is not None
+            self._stack = self._stack_source()
+            self._stack_source = None
+        return self._stack
+
+    def probe_stack(self) -> tuple[np.ndarray, ...] | None:
+        """(z, v, a) of all probe points stacked (computed on the first call), if the outputs
+        were made with ``probe_stack`` and the ``probes`` dict was not made yet (a stepper
+        may change its entries: then None, read ``probes``)."""
+        if self._probes is not None or (self._stack is None and self._stack_source is None):
+            return None
+        return self._stacked()
 
     @property
     def probes_computed(self) -> bool:
         """Whether the probe outputs have been computed (read, or made eagerly)."""
-        return self._probes is not None
+        return self._probes is not None or self._stack is not None
 
 
 class _PendingTrackState(TrackState):
@@ -429,6 +460,12 @@ class MovingLoadTrack:
                                       self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4, z, z)
             self._compiled_geometry(model.rail_x[:1].copy())
 
+    @property
+    def probe_slices(self) -> dict[str, slice]:
+        """Probe group -> its points in the stacked probe outputs
+        (``TrackOutputs.probe_stack``)."""
+        return dict(self._probe_slices)
+
     # --- modal load and observation -------------------------------------------------------
     def locate(self, x: np.ndarray) -> RailLocation:
         """The contacts at positions x (m) located on the rail; ValueError naming the contact
@@ -535,29 +572,27 @@ class MovingLoadTrack:
         if not self._probe_slices:
             return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz)
         qdot.setflags(write=False)
-        probes = self._probe_source(state, geo, lambda: qdot)
-        if self.reuse:
-            return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_source=probes)
-        return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probes=probes())
+        out = TrackOutputs(rail_z=rail_z, rail_vz=rail_vz,
+                           probe_stack=self._probe_source(state, geo, lambda: qdot),
+                           probe_slices=self._probe_slices)
+        if not self.reuse:
+            out.probes  # noqa: B018 - computed at once: the previous path
+        return out
 
     def _probe_source(self, state: TrackState, geo: ContactGeometry,
                       modal_rate: Callable[[], np.ndarray]
-                      ) -> Callable[[], dict[str, dict[str, np.ndarray]]]:
-        """The function computing the probe outputs of ``state`` at contacts ``geo``;
-        ``modal_rate()`` gives dq/dt."""
-        lam = self.model.eigenvalues
+                      ) -> Callable[[], tuple[np.ndarray, ...]]:
+        """The function computing the probe outputs of ``state`` at contacts ``geo``, all
+        points stacked, (z, v, a) (:func:`.kernels.probe_outputs_numpy`); ``modal_rate()``
+        gives dq/dt."""
+        lam, prows = self.model.eigenvalues, self._probe_rows
 
-        def probes() -> dict[str, dict[str, np.ndarray]]:
+        def probes() -> tuple[np.ndarray, ...]:
             # residual part of a probe velocity: G dF/dt + (dG/dt following the contacts) F
             qdot = modal_rate()
-            qddot = lam * qdot + state.modal_load_rate
-            prows = self._probe_rows
-            z = (prows @ state.q).real + geo.probe_resid @ state.force
-            v = ((prows @ qdot).real + geo.probe_resid @ state.force_rate
-                 + geo.probe_resid_dx @ (state.speed * state.force))
-            a = (prows @ qddot).real
-            return {name: {"z": z[cut], "v": v[cut], "a": a[cut]}
-                    for name, cut in self._probe_slices.items()}
+            return probe_outputs_numpy(prows, state.q, qdot, state.modal_load_rate, lam,
+                                 geo.probe_resid, geo.probe_resid_dx, state.force,
+                                 state.force_rate, state.speed)
 
         return probes
 
@@ -745,6 +780,6 @@ class MovingLoadTrack:
             previous_support_force=_EMPTY)
         probes = (self._probe_source(new, geo, lambda: new.modal()[3])
                   if self._probe_slices else None)
-        out = TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_source=probes,
-                           jacobian=plan.jacobian)
+        out = TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_stack=probes,
+                           probe_slices=self._probe_slices, jacobian=plan.jacobian)
         return new, out

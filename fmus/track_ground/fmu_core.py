@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from railcosim_fmus.fmi_adapter import spec as _adapter_spec
 from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
 from scipy import interpolate
 
@@ -176,13 +177,13 @@ class _Outputs:
     """Outputs at the FMU's current time (arrays per contact; probes name -> z, v, a).
 
     Never changed after it is made (read-only arrays), so FMU snapshots share it; the probe
-    values are computed when first read if made with ``probe_source``."""
+    values are computed when first read if made with ``probe_source`` (a function giving
+    them as one list, :meth:`_Probes.flat`)."""
 
     def __init__(self, deflection: np.ndarray, deflection_rate: np.ndarray,
                  irregularity: np.ndarray, irregularity_rate: np.ndarray,
-                 probes: dict[str, tuple[float, float, float]] | None = None,
-                 probe_source: Callable[[], dict[str, tuple[float, float, float]]] | None = None
-                 ) -> None:
+                 probes: list[float] | None = None,
+                 probe_source: Callable[[], list[float]] | None = None) -> None:
         self.deflection = deflection
         self.deflection_rate = deflection_rate
         self.irregularity = irregularity
@@ -191,22 +192,40 @@ class _Outputs:
         self.rail_vz = deflection_rate + irregularity_rate
         for array in (deflection, deflection_rate, irregularity, irregularity_rate,
                       self.rail_z, self.rail_vz):
-            array.flags.writeable = False
-        self._probes = probes
+            array.setflags(write=False)
+        self._probe_list = probes
         self._probe_source = probe_source
+        self._contact_list: list[float] | None = None
+
+    def probe_values(self) -> list[float]:
+        """The probe outputs as floats, group by group in ``_PROBE_GROUPS`` order, (z, vz, az)
+        each (computed on the first call; empty if there are none)."""
+        if self._probe_list is None:
+            self._probe_list = self._probe_source() if self._probe_source is not None else []
+            self._probe_source = None
+        return self._probe_list
 
     @property
     def probes(self) -> dict[str, tuple[float, float, float]]:
-        if self._probes is None:
-            self._probes = self._probe_source() if self._probe_source is not None else {}
-            self._probe_source = None
-        return self._probes
+        """Probe name -> (z m, vz m/s, az m/s2)."""
+        values = self.probe_values()
+        return {group: (values[3 * g], values[3 * g + 1], values[3 * g + 2])
+                for g, group in enumerate(_PROBE_GROUPS[:len(values) // 3])}
+
+    def contact_values(self) -> list[float]:
+        """Per contact i: rail_z, rail_vz, rail_deflection, irregularity, as floats (contact
+        by contact; made once)."""
+        if self._contact_list is None:
+            self._contact_list = [value for row in zip(
+                self.rail_z.tolist(), self.rail_vz.tolist(), self.deflection.tolist(),
+                self.irregularity.tolist(), strict=True) for value in row]
+        return self._contact_list
 
     def copy(self) -> _Outputs:
         """An independent copy (new arrays; the probes computed)."""
         return _Outputs(self.deflection.copy(), self.deflection_rate.copy(),
                         self.irregularity.copy(), self.irregularity_rate.copy(),
-                        dict(self.probes))
+                        list(self.probe_values()))
 
 
 @dataclass
@@ -253,6 +272,8 @@ class _Probes:
             if not (math.isfinite(x) and 0.0 <= x <= length):
                 raise ParameterError(f"{name} = {x!r} m: must lie on the track [0, {length:g}] m")
         self.sleeper_index = k - 1
+        self._picks: tuple[int, ...] | None = None
+        self._soil: slice | None = None
         self.rail_x = np.array([params.sleeper_position(k), values["probe_rail_x"]])
         self.soil_nodes: np.ndarray | None = None
         self.soil_weights = np.zeros(2)
@@ -269,6 +290,38 @@ class _Probes:
         if self.soil_nodes is not None:
             probes["soil_surface"] = self.soil_nodes
         return probes
+
+    def bind(self, slices: Mapping[str, slice] | None) -> None:
+        """Where the probe points lie in the stepper's stacked probe outputs
+        (``MovingLoadTrack.probe_slices``; None for a stepper without them)."""
+        self._picks, self._soil = None, None
+        if slices is None:
+            return
+        rail = slices["rail"].start
+        self._picks = (rail, slices["sleeper"].start, slices["ballast_bottom"].start, rail + 1)
+        if self.soil_nodes is not None:
+            self._soil = slices["soil_surface"]
+
+    def flat(self, out: TrackOutputs) -> list[float]:
+        """The probe values as one list, group by group in ``_PROBE_GROUPS`` order, (z m,
+        vz m/s, az m/s2) each: the numbers of :meth:`values` (from the stacked probe outputs
+        when the stepper has them: the same elements and the same soil sums)."""
+        stack = out.probe_stack() if self._picks is not None else None
+        if stack is None:
+            values = self.values(out)
+            return [value for group in _PROBE_GROUPS for value in values[group]]
+        z, v, a = stack
+        zl, vl, al = z.tolist(), v.tolist(), a.tolist()
+        result: list[float] = []
+        assert self._picks is not None
+        for i in self._picks:
+            result += (zl[i], vl[i], al[i])
+        if self._soil is not None:
+            w, cut = self.soil_weights, self._soil
+            result += (float(w @ z[cut]), float(w @ v[cut]), float(w @ a[cut]))
+        else:
+            result += (0.0, 0.0, 0.0)
+        return result
 
     def values(self, out: TrackOutputs) -> dict[str, tuple[float, float, float]]:
         """Probe name -> (z m, vz m/s, az m/s2)."""
@@ -410,6 +463,8 @@ class _Setup:
         self.prepared = prepared
         self.probes = _Probes(params, prepared.soil_surface_x, values)
         self.track = prepared.stepper(self.probes.request(), params, reuse)
+        self.probes.bind(self.track.probe_slices if isinstance(self.track, MovingLoadTrack)
+                         else None)
         if reuse and isinstance(self.track, MovingLoadTrack):
             # a master's repeated passes over a step from its affine form (dynamics.py)
             self.track.affine = True
@@ -422,6 +477,26 @@ class _Setup:
         if self._compliance is None:
             self._compliance = self.prepared.compliance(self.track)
         return self._compliance
+
+
+_spec_grouped: Callable[[Callable[[], list[float]], int], Callable[[], float]] | None = \
+    getattr(_adapter_spec, "grouped", None)
+"""The FMI adapter's maker of grouped getters (issue 15), if this adapter has one."""
+
+
+def _grouped(source: Callable[[], list[float]], index: int) -> Callable[[], float]:
+    """The getter ``source()[index]``, carrying ``group_source`` and ``group_index`` (the
+    grouped getters of the FMI adapter glue: it calls ``source`` once per fmi2GetReal and
+    indexes it; ``fmi_adapter.spec.grouped`` where available)."""
+    if _spec_grouped is not None:
+        return _spec_grouped(source, index)
+
+    def get() -> float:
+        return source()[index]
+
+    get.group_source = source  # type: ignore[attr-defined]
+    get.group_index = index  # type: ignore[attr-defined]
+    return get
 
 
 def _kept(array: np.ndarray) -> np.ndarray:
@@ -479,6 +554,7 @@ class TrackFmuCore:
         # the step compliance as Python floats for the jacobian.* getters, with the step and
         # the kept Jacobian it belongs to (n^2 getters per matrix read it: 512 at 16 contacts)
         self._compliance_floats: tuple[Any, Any, tuple[list, list]] | None = None
+        self._compliance_list: tuple[Any, list[float]] | None = None
         self._last_jacobian: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
         """The stepper's own Jacobian of the last step, if it has one (affine form)."""
 
@@ -590,11 +666,11 @@ class TrackFmuCore:
         irregularity, rate = setup.surface.evaluate(state.x, state.speed)
         if self._reuse:  # probes when first read (a master reads them once per step)
             return _Outputs(out.rail_z, out.rail_vz, irregularity, rate,
-                            probe_source=lambda: setup.probes.values(out))
+                            probe_source=lambda: setup.probes.flat(out))
         return _Outputs(deflection=np.array(out.rail_z, copy=True),
                         deflection_rate=np.array(out.rail_vz, copy=True),
                         irregularity=irregularity, irregularity_rate=rate,
-                        probes=setup.probes.values(out))
+                        probes=setup.probes.flat(out))
 
     def _static_state(self, setup: _Setup) -> TrackState:
         run = self._run
@@ -736,6 +812,16 @@ class TrackFmuCore:
         self._compliance_floats = (self._last_step, self._last_jacobian, values)
         return values
 
+    def compliance_list(self) -> list[float]:
+        """:meth:`compliance_values` flattened: d rail_z / d force then d rail_vz / d force,
+        row by row (the ``jacobian.*`` getters' group source)."""
+        values = self.compliance_values()
+        cached = self._compliance_list
+        if cached is None or cached[0] is not values:
+            cached = self._compliance_list = (
+                values, [value for matrix in values for row in matrix for value in row])
+        return cached[1]
+
     def step_jacobian_declaration(self) -> tuple[list[tuple[str, str, str]], list[str]]:
         """What the FMU declares in its StepJacobian vendor annotation (docs/orchestrator.md,
         "Interface Jacobian"): (output, input, variable holding the derivative) triples; the
@@ -794,19 +880,22 @@ class TrackFmuCore:
                 lambda value, i=i: self.set_input("force", i, value))
         per_contact = (
             ("rail_z", "m", "Rail surface z under wheel {k}: rail deflection plus irregularity "
-             "(Eq. 16), downward positive", lambda o: o.rail_z),
+             "(Eq. 16), downward positive"),
             ("rail_vz", "m/s", "Total time derivative of rail_z following wheel {k} at its "
-             "speed over the last step (Eqs. 17, 21)", lambda o: o.rail_vz),
+             "speed over the last step (Eqs. 17, 21)"),
             ("rail_deflection", "m", "Rail deflection under wheel {k} (irregularity excluded), "
-             "downward positive", lambda o: o.deflection),
+             "downward positive"),
             ("irregularity", "m", "Irregularity under wheel {k} (scaled profile), downward "
-             "positive", lambda o: o.irregularity),
-        )
+             "positive"),
+        )  # in the order of _Outputs.contact_values
+        def contact_source() -> list[float]:
+            return self.current_outputs().contact_values()
+
         for i in range(n):
-            for suffix, unit, text, pick in per_contact:
+            for k, (suffix, unit, text) in enumerate(per_contact):
                 add(VariableSpec(f"contact[{i + 1}].{suffix}", "output", "continuous", unit,
-                                 text.format(k=i + 1)),
-                    lambda pick=pick, i=i: float(pick(self.current_outputs())[i]), None)
+                                 text.format(k=i + 1)), _grouped(contact_source, 4 * i + k),
+                    None)
         for which, (output, unit) in enumerate((("rail_z", "m/N"), ("rail_vz", "m/(s.N)"))):
             for i in range(n):
                 for j in range(n):
@@ -816,8 +905,7 @@ class TrackFmuCore:
                                      "over the last step (end-of-step forces, the state at "
                                      "its start and the positions fixed; compliance.py); 0 "
                                      "before the first step"),
-                        lambda which=which, i=i, j=j: self.compliance_values()[which][i][j],
-                        None)
+                        _grouped(self.compliance_list, (which * n + i) * n + j), None)
         probe_text = {
             "rail_at_sleeper": "rail (deflection, no irregularity) above sleeper probe_sleeper",
             "sleeper": "sleeper probe_sleeper",
@@ -826,7 +914,10 @@ class TrackFmuCore:
             "rail": "rail (deflection, no irregularity) at probe_rail_x",
             "soil_surface": "subsoil surface at probe_soil_x; zero on a rigid base",
         }
-        for group in _PROBE_GROUPS:
+        def probe_source() -> list[float]:
+            return self.current_outputs().probe_values()
+
+        for g, group in enumerate(_PROBE_GROUPS):
             for j, (suffix, unit, kind) in enumerate((("z", "m", "displacement"),
                                                       ("vz", "m/s", "velocity"),
                                                       ("az", "m/s2", "acceleration"))):
@@ -835,5 +926,5 @@ class TrackFmuCore:
                 add(VariableSpec(f"probe.{group}.{suffix}", "output", "continuous", unit,
                                  f"Vertical {kind} of the {probe_text[group]}, downward "
                                  f"positive{note}"),
-                    lambda group=group, j=j: self.current_outputs().probes[group][j], None)
+                    _grouped(probe_source, 3 * g + j), None)
         return table

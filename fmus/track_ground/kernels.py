@@ -24,8 +24,9 @@ import numpy as np
 
 from ..common.jit import load_kernels
 
-__all__ = ["contact_load", "modal_step_numpy", "modal_jacobian_numpy", "compiled_modal_step",
-           "compiled_modal_step_jacobian", "compiled_modal_state", "compiled_contact_geometry"]
+__all__ = ["contact_load", "modal_step_numpy", "modal_jacobian_numpy", "probe_outputs_numpy",
+           "compiled_modal_step", "compiled_modal_step_jacobian", "compiled_modal_state",
+           "compiled_contact_geometry"]
 
 
 def contact_load(force: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -78,6 +79,23 @@ def modal_jacobian_numpy(rows: np.ndarray, rows_dx: np.ndarray, wk: np.ndarray,
     (:meth:`.dynamics.MovingLoadTrack.gains`)."""
     return (((rows * wk) @ rows.T).real, ((rows * wk_rate) @ rows.T).real,
             ((rows_dx * wk) @ rows.T).real)
+
+
+def probe_outputs_numpy(prows: np.ndarray, q: np.ndarray, qdot: np.ndarray, rate: np.ndarray,
+                        lam: np.ndarray, resid: np.ndarray, resid_dx: np.ndarray,
+                        force: np.ndarray, force_rate: np.ndarray, speed: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The probe outputs (z m, v m/s, a m/s^2), (k,) each, of a state: the modal part from the
+    weighted probe rows ``prows`` (k, m) and q, dq/dt, dg/dt (``rate``), the residual part
+    from the residual flexibilities to the contacts ``resid`` (k, P) and their x-derivatives
+    ``resid_dx`` with the contact forces, force rates and speeds (P,) (its acceleration term,
+    which needs d2F/dt2, left out). numpy only: a compiled loop with the sums over the modes
+    in order was slower than BLAS here (42 against 31 us for 6 points and 2,116 modes)."""
+    qddot = lam * qdot + rate
+    z = (prows @ q).real + resid @ force
+    v = (prows @ qdot).real + resid @ force_rate + resid_dx @ (speed * force)
+    a = (prows @ qddot).real
+    return z, v, a
 
 
 def _forces(force: np.ndarray) -> np.ndarray:
@@ -151,3 +169,4 @@ def compiled_contact_geometry() -> Callable[..., tuple[np.ndarray, ...]] | None:
     ``MovingLoadTrack._geometry``'s numpy path to round-off; or None."""
     module = _compiled_module()
     return None if module is None else module.contact_geometry
+

@@ -1,0 +1,110 @@
+"""Issue 15 (speed), session 8: the modal track FMU's cost per co-simulation step, the same
+numbers.
+
+Checked on the CI track (30 bays, stiff, default irregularity, two contacts) iterated like the
+project's master (snapshot; a first pass at positions 2e-15 m off, the Jacobian read; passes
+restored at the exact positions with other forces; the probes read once a step):
+
+- the grouped getters (``group_source``/``group_index``, the FMI glue's protocol): every output
+  getter equals its group source's entry bit for bit, and the sources give the numbers of the
+  per-variable path before them (the outputs' arrays, ``step_compliance``, the probe dict of
+  ``_Probes.values``);
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from railcosim_fmus.track_ground.fmu_core import _PROBE_GROUPS, TrackFmuCore
+from test_speed_track2 import SPEED, X0, H, _initialised_core
+
+
+def _core(ci_track, monkeypatch, numba: str) -> TrackFmuCore:
+    """The 2-contact core on the CI track of test_speed_track2 (wheels at X0) with the kernels
+    of ``numba`` ('0': numpy)."""
+    from railcosim_fmus.common import jit
+
+    if numba == "1":
+        pytest.importorskip("numba")
+    monkeypatch.setenv("RAILCOSIM_NUMBA", numba)
+    monkeypatch.setenv("RAILCOSIM_REUSE", "1")
+    monkeypatch.setattr(jit, "_LOADED", {})
+    return _initialised_core(ci_track)
+
+
+def _passes(core: TrackFmuCore, k: int):
+    """Step k like the master: yields after each pass (0: predicted positions)."""
+    saved = core.snapshot()
+    for p, offset in enumerate((2e-15, 0.0, 0.0)):
+        if p:
+            core.restore(saved)
+        for i, x in enumerate(X0):
+            core.set_input("x", i, x + SPEED * H * k + offset)
+            core.set_input("force", i, 90e3 + 1.5e3 * np.cos(k - i) + 250.0 * p)
+        assert core.do_step((k - 1) * H, H) is None
+        yield p
+
+
+class _Probed:
+    def __init__(self, probes: dict) -> None:
+        self.probes = probes
+
+
+def _previous_probes(track, state) -> _Probed:
+    """The probe outputs of a repeated pass's state as the code before the stacked probes made
+    them (dynamics.MovingLoadTrack._probe_source of session 7), as a stepper's outputs."""
+    qdot = state.modal()[3]  # the state's dq/dt, as the step computed it
+    geo = track.geometry(state.x)
+    prows = track._probe_rows
+    qddot = track.model.eigenvalues * qdot + state.modal_load_rate
+    z = (prows @ state.q).real + geo.probe_resid @ state.force
+    v = ((prows @ qdot).real + geo.probe_resid @ state.force_rate
+         + geo.probe_resid_dx @ (state.speed * state.force))
+    a = (prows @ qddot).real
+    return _Probed({name: {"z": z[cut], "v": v[cut], "a": a[cut]}
+                    for name, cut in track.probe_slices.items()})
+
+
+@pytest.mark.parametrize("numba", ["0", "1"])
+def test_grouped_getters_equal_their_sources_and_the_previous_getters(ci_track, monkeypatch,
+                                                                      numba):
+    """Every output getter with a group source: getter() == group_source()[group_index], the
+    same bits, after initialisation and in every pass of five steps; the sources give the
+    per-contact arrays' entries (rail_z, rail_vz, rail_deflection, irregularity), the step
+    compliance's entries and the probe values of the dict path (``_Probes.values`` on the
+    stepper's outputs, the code before the stacked probes) bit for bit."""
+    core = _core(ci_track, monkeypatch, numba)
+    outputs = [(spec.name, get) for spec, get, _ in core.variables()
+               if spec.causality == "output"]
+    grouped = [(name, get) for name, get in outputs if hasattr(get, "group_source")]
+    n = core.contact_count
+    assert len(grouped) == len(outputs) == 4 * n + 2 * n * n + 3 * len(_PROBE_GROUPS)
+
+    def check() -> None:
+        for name, get in grouped:
+            value = get()
+            assert type(value) is float, name
+            assert np.array_equal(value, get.group_source()[get.group_index]), name
+        values = {name: get() for name, get in grouped}
+        out = core.current_outputs()
+        for i in range(n):
+            for suffix, array in (("rail_z", out.rail_z), ("rail_vz", out.rail_vz),
+                                  ("rail_deflection", out.deflection),
+                                  ("irregularity", out.irregularity)):
+                assert values[f"contact[{i + 1}].{suffix}"] == array[i]
+        d_z, d_vz = core.step_compliance()
+        for which, matrix in (("rail_z", d_z), ("rail_vz", d_vz)):
+            for i in range(n):
+                for j in range(n):
+                    assert values[f"jacobian.{which}_force[{i + 1},{j + 1}]"] == matrix[i, j]
+        return values
+
+    check()
+    setup = core.setup()
+    for k in range(1, 6):
+        for _ in _passes(core, k):
+            values = check()
+        dict_path = setup.probes.values(_previous_probes(setup.track, core._run.state))
+        for group in _PROBE_GROUPS:
+            for j, suffix in enumerate(("z", "vz", "az")):
+                assert values[f"probe.{group}.{suffix}"] == dict_path[group][j], (group, j)
