@@ -108,3 +108,36 @@ def test_grouped_getters_equal_their_sources_and_the_previous_getters(ci_track, 
         for group in _PROBE_GROUPS:
             for j, suffix in enumerate(("z", "vz", "az")):
                 assert values[f"probe.{group}.{suffix}"] == dict_path[group][j], (group, j)
+
+
+def test_two_contact_kernel_sums_equal_the_general_loops_bit_for_bit(ci_track, monkeypatch):
+    """The compiled step's merged two-contact loop (kernels_numba._pair_sums) against its
+    general loops, run with a third contact of zero force (which adds +-0 to every modal load:
+    the same state): q, g, dg/dt, dq/dt, the three rail sums and the Jacobian's (3, 2, 2)
+    entries equal bit for bit, at a state after three steps (hp > 0) and after statics."""
+    core = _core(ci_track, monkeypatch, "1")
+    track = core.setup().track
+    from railcosim_fmus.common import jit
+
+    kernel = jit._LOADED["track"].modal_step
+    for k in range(1, 4):
+        for _ in _passes(core, k):
+            pass
+    x3 = np.array([8.2, 5.3, 2.4])
+    rows, rows_dx = track.geometry(x3).rows, track.geometry(x3).rows_dx
+    two = [np.array(a[:2]) for a in (rows, rows_dx)]
+    for array in two:
+        array.setflags(write=False)  # read-only as in a run: the signature compiled already
+    for state, hp in ((core._run.state, H), (track.static_state(x3[:2], [9e4, 9e4]), 0.0)):
+        E, c0, c1, c2 = track._coefficients(H)
+        wk, wk_rate = track.gains(H, hp)
+        common = (E, c0, c1, c2, state.q, state.modal_load, state.previous_load)
+        pair = kernel(*common, *two, track.rail.weight,
+                      track.rail.eigenvalues, np.array([9.1e4, 8.9e4]), H, hp, wk, wk_rate, 2)
+        three = kernel(*common, rows, rows_dx, track.rail.weight, track.rail.eigenvalues,
+                       np.array([9.1e4, 8.9e4, 0.0]), H, hp, wk, wk_rate, 2)
+        for a, b in zip(pair[:4], three[:4], strict=True):
+            assert np.array_equal(a, b)
+        assert np.array_equal(pair[4], three[4][:, :2])
+        assert np.array_equal(pair[5], three[5][:, :2, :2])
+        assert np.all(pair[5][0] != 0.0)

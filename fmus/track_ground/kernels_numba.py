@@ -32,6 +32,57 @@ def _real_dots(row, row_dx, u, v):
 
 
 @numba.njit(cache=True, nogil=True)
+def _pair_sums(rows_v, rows_dxv, wq, wqd, kv, krv, jacobian, sums, jac):
+    """``modal_step``'s sums and (if ``jacobian``) Jacobian for two contacts in one pass over
+    the modes instead of eight: every sum has the terms, the order and the accumulator of the
+    general loops (the same bits; tested), only the loops are merged."""
+    z0 = v0 = d0 = z1 = v1 = d1 = 0.0
+    j000 = j001 = j010 = j011 = j100 = j101 = j110 = j111 = 0.0
+    j200 = j201 = j210 = j211 = 0.0
+    for a in range(0, wq.size, 2):
+        b = a + 1
+        r0a, r0b, r1a, r1b = rows_v[0, a], rows_v[0, b], rows_v[1, a], rows_v[1, b]
+        x0a, x0b, x1a, x1b = rows_dxv[0, a], rows_dxv[0, b], rows_dxv[1, a], rows_dxv[1, b]
+        ua, ub, va, vb = wq[a], wq[b], wqd[a], wqd[b]
+        z0 += r0a * ua - r0b * ub
+        v0 += r0a * va - r0b * vb
+        d0 += x0a * ua - x0b * ub
+        z1 += r1a * ua - r1b * ub
+        v1 += r1a * va - r1b * vb
+        d1 += x1a * ua - x1b * ub
+        if jacobian:
+            ka, kb, qa, qb = kv[a], kv[b], krv[a], krv[b]
+            # contact j = 0: u = wk rows_0, v = wk_rate rows_0
+            ua = ka * r0a - kb * r0b
+            ub = ka * r0b + kb * r0a
+            va = qa * r0a - qb * r0b
+            vb = qa * r0b + qb * r0a
+            j000 += r0a * ua - r0b * ub
+            j100 += r0a * va - r0b * vb
+            j200 += x0a * ua - x0b * ub
+            j010 += r1a * ua - r1b * ub
+            j110 += r1a * va - r1b * vb
+            j210 += x1a * ua - x1b * ub
+            # contact j = 1
+            ua = ka * r1a - kb * r1b
+            ub = ka * r1b + kb * r1a
+            va = qa * r1a - qb * r1b
+            vb = qa * r1b + qb * r1a
+            j001 += r0a * ua - r0b * ub
+            j101 += r0a * va - r0b * vb
+            j201 += x0a * ua - x0b * ub
+            j011 += r1a * ua - r1b * ub
+            j111 += r1a * va - r1b * vb
+            j211 += x1a * ua - x1b * ub
+    sums[0, 0], sums[1, 0], sums[2, 0] = z0, v0, d0
+    sums[0, 1], sums[1, 1], sums[2, 1] = z1, v1, d1
+    if jacobian:
+        jac[0, 0, 0], jac[0, 0, 1], jac[0, 1, 0], jac[0, 1, 1] = j000, j001, j010, j011
+        jac[1, 0, 0], jac[1, 0, 1], jac[1, 1, 0], jac[1, 1, 1] = j100, j101, j110, j111
+        jac[2, 0, 0], jac[2, 0, 1], jac[2, 1, 0], jac[2, 1, 1] = j200, j201, j210, j211
+
+
+@numba.njit(cache=True, nogil=True)
 def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp, wk,
                wk_rate, parts):
     """The step's per-mode arithmetic: end load g = F @ rows, the exact update of q for the
@@ -100,9 +151,13 @@ def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force,
         wqd[a] = w * dr
         wqd[b] = w * di
     sums = np.zeros((3, p))
+    jac = np.zeros((3, p, p))
+    if p == 2 and parts >= 1:
+        _pair_sums(rows_v, rows_dxv, wq, wqd, _floats(wk), _floats(wk_rate), parts >= 2, sums,
+                   jac)
+        return q, g, rate, qdot, sums, jac
     for i in range(p if parts >= 1 else 0):
         sums[0, i], sums[1, i], sums[2, i] = _real_dots(rows_v[i], rows_dxv[i], wq, wqd)
-    jac = np.zeros((3, p, p))
     if parts >= 2:
         kv = _floats(wk)
         krv = _floats(wk_rate)
