@@ -141,3 +141,47 @@ def test_two_contact_kernel_sums_equal_the_general_loops_bit_for_bit(ci_track, m
         assert np.array_equal(pair[4], three[4][:, :2])
         assert np.array_equal(pair[5], three[5][:, :2, :2])
         assert np.all(pair[5][0] != 0.0)
+
+
+def test_first_pass_kernel_equals_the_step_kernel_and_the_numpy_assembly(ci_track, monkeypatch):
+    """kernels_numba.first_pass (the compiled first pass: step, rail outputs and compliance in
+    one call) against the session-7 path, the step kernel with its Jacobian followed by the
+    numpy assembly (MovingLoadTrack._outputs' expressions, compliance.assemble_compliance):
+    the state arrays and the (2P, P) compliance bit for bit; rail_z, rail_vz within 1e-15 of
+    their size (the products G F summed in order where numpy's matmul may fuse them;
+    measured: equal bits here, the residual terms being small), over the states of four
+    steps (the first after statics)."""
+    from railcosim_fmus.track_ground import kernels
+    from railcosim_fmus.track_ground.compliance import assemble_compliance
+
+    core = _core(ci_track, monkeypatch, "1")
+    track = core.setup().track
+    step_jacobian, first_pass = kernels.compiled_modal_step_jacobian(), track._first_pass
+    state = core._run.state
+    for k in range(1, 5):
+        x = np.array(X0) + SPEED * H * k
+        force = np.array([9.05e4 + 700.0 * k, 8.97e4 - 300.0 * k])
+        h, hp = H, state.previous_step
+        geo = track.geometry(x)
+        speed = (x - state.x) / h
+        force_rate = (force - state.force) / h  # any rates: the assembly is what is compared
+        args = (*track._coefficients(h), state.q, state.modal_load, state.previous_load,
+                geo.rows, geo.rows_dx, track.rail.weight, track.rail.eigenvalues, force, h, hp,
+                *track.gains(h, hp))
+        q, g, rate, qdot, z_m, vz_m, dz_m, *modal = step_jacobian(*args)
+        got = first_pass(*args, geo.flex, geo.flex_da, geo.flex_db, speed, force_rate, 2)
+        without = first_pass(*args, geo.flex, geo.flex_da, geo.flex_db, speed, force_rate, 1)
+        for a, b in zip(got[:5], without[:5], strict=True):
+            assert np.array_equal(a, b)
+        assert not np.any(without[5])
+        for a, b in zip(got[:4], (q, g, rate, qdot), strict=True):
+            assert np.array_equal(a, b)
+        d_z, d_vz = assemble_compliance(tuple(modal), geo.flex, geo.flex_da, geo.flex_db, speed,
+                                        h, hp)
+        assert np.array_equal(got[5], np.vstack((d_z, d_vz)))
+        flex_rate = speed[:, None] * geo.flex_da + geo.flex_db * speed[None, :]
+        rail_z = z_m + geo.flex @ force
+        rail_vz = vz_m + geo.flex @ force_rate + flex_rate @ force + speed * dz_m
+        for a, b in ((got[4][:2], rail_z), (got[4][2:], rail_vz)):
+            assert np.max(np.abs(a - b)) <= 1e-15 * np.max(np.abs(b))
+        state, _ = track.step(state, x, force, h)

@@ -65,9 +65,9 @@ import numpy as np
 from .compliance import assemble_compliance
 from .kernels import (
     compiled_contact_geometry,
+    compiled_first_pass,
     compiled_modal_state,
     compiled_modal_step,
-    compiled_modal_step_jacobian,
     modal_jacobian_numpy,
     modal_step_numpy,
     probe_outputs_numpy,
@@ -299,8 +299,10 @@ class _StepPlan:
     the first pass (end forces ``force``) and the step's Jacobian; for other end forces F the
     outputs are (rail_z, rail_vz) + J (F - force), exact to round-off.
 
-    ``response``: (2P,) rail_z and rail_vz of the first pass; ``start_force``, ``back``: the
-    start forces and the slope of the forces over the step before, (F(t) - F(t - hp)) / hp,
+    ``response``: (2P,) rail_z and rail_vz of the first pass (made from them if None);
+    ``stacked``: the Jacobian as one (2P, P) matrix if the first pass computed it, else made
+    by ``make_jacobian`` when first needed; ``start_force``, ``back``: the start forces and
+    the slope of the forces over the step before, (F(t) - F(t - hp)) / hp (None if hp = 0),
     as Python floats (the end force rate of another pass from the same expressions as
     ``MovingLoadTrack.step``'s, on floats: the same numbers)."""
 
@@ -309,8 +311,8 @@ class _StepPlan:
 
     def __init__(self, state: TrackState, geo: ContactGeometry, h: float, hp: float,
                  speed: np.ndarray, force: np.ndarray, rail_z: np.ndarray,
-                 rail_vz: np.ndarray,
-                 jacobian: tuple[np.ndarray, np.ndarray] | None,
+                 rail_vz: np.ndarray, response: np.ndarray | None, stacked: np.ndarray | None,
+                 start_force: list[float], back: list[float] | None,
                  make_jacobian: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:
         self.state = state
         self.geo = geo
@@ -319,11 +321,14 @@ class _StepPlan:
         self.speed = speed
         self.x = geo.x.tolist()
         self.force = force
-        self.response = _frozen(np.concatenate((rail_z, rail_vz)))
-        self.start_force = state.force.tolist()
-        self.back = ((state.force - state.previous_force) / hp).tolist() if hp > 0 else None
-        self._jacobian = jacobian
-        self._stacked = None if jacobian is None else _frozen(np.vstack(jacobian))
+        if response is None:
+            response = np.concatenate((_frozen(rail_z), _frozen(rail_vz)))
+        self.response = _frozen(response)
+        self.start_force = start_force
+        self.back = back
+        p = force.size
+        self._stacked = stacked
+        self._jacobian = None if stacked is None else (stacked[:p], stacked[p:])
         self._make_jacobian = make_jacobian
 
     def jacobian(self) -> tuple[np.ndarray, np.ndarray]:
@@ -400,7 +405,7 @@ class MovingLoadTrack:
         if compiled and kernel is None:
             raise ValueError("compiled = True: numba is not available (or RAILCOSIM_NUMBA=0)")
         self._modal_step = kernel or modal_step_numpy
-        self._modal_step_jacobian = compiled_modal_step_jacobian() if kernel else None
+        self._first_pass = compiled_first_pass() if kernel else None
         self._contact_geometry = compiled_contact_geometry() if kernel else None
         self._modal_state = (compiled_modal_state() if kernel else None) or _modal_state_numpy
         self.compiled = kernel is not None
@@ -455,10 +460,11 @@ class MovingLoadTrack:
             r = _frozen(np.zeros((1, m), dtype=complex))
             self._modal_step(z, z, z, z, z, z, z, r, r, self.rail.weight,
                              self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4)
-            assert self._modal_step_jacobian is not None
-            self._modal_step_jacobian(z, z, z, z, z, z, z, r, r, self.rail.weight,
-                                      self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4, z, z)
-            self._compiled_geometry(model.rail_x[:1].copy())
+            geo = self._compiled_geometry(model.rail_x[:1].copy())
+            assert self._first_pass is not None
+            self._first_pass(z, z, z, z, z, z, z, r, r, self.rail.weight,
+                             self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4, z, z, geo.flex,
+                             geo.flex_da, geo.flex_db, np.zeros(1), np.zeros(1), 2)
 
     @property
     def probe_slices(self) -> dict[str, slice]:
@@ -569,11 +575,17 @@ class MovingLoadTrack:
         rail_z = modal_z + geo.flex @ state.force
         rail_vz = (modal_vz + geo.flex @ state.force_rate
                    + flex_rate @ state.force + state.speed * modal_dz)
+        qdot.setflags(write=False)
+        return self._outputs_of(state, geo, rail_z, rail_vz, lambda: qdot)
+
+    def _outputs_of(self, state: TrackState, geo: ContactGeometry, rail_z: np.ndarray,
+                    rail_vz: np.ndarray, modal_rate: Callable[[], np.ndarray]) -> TrackOutputs:
+        """The outputs with the rail values given and the probes of ``state`` (when read if
+        ``reuse``); ``modal_rate()`` gives dq/dt."""
         if not self._probe_slices:
             return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz)
-        qdot.setflags(write=False)
         out = TrackOutputs(rail_z=rail_z, rail_vz=rail_vz,
-                           probe_stack=self._probe_source(state, geo, lambda: qdot),
+                           probe_stack=self._probe_source(state, geo, modal_rate),
                            probe_slices=self._probe_slices)
         if not self.reuse:
             out.probes  # noqa: B018 - computed at once: the previous path
@@ -697,24 +709,11 @@ class MovingLoadTrack:
         geo = self.geometry(x_end)
         E, c0, c1, c2 = self._coefficients(h)
         hp = float(state.previous_step)
-        # the modal load quadratic through (t0 - hp, t0, t0 + h) (linear if hp = 0) and the
-        # exact update of q for it, per mode (kernels.modal_step_numpy)
-        args = (E, c0, c1, c2, state.q, state.modal_load, state.previous_load, geo.rows,
-                geo.rows_dx, self.rail.weight, self.rail.eigenvalues, force_end, h, hp)
-        fused = (affine and self._modal_step_jacobian is not None
-                 and force_end.size <= _FUSED_JACOBIAN_CONTACTS)
-        modal_jacobian = None
-        if fused:
-            assert self._modal_step_jacobian is not None
-            q, g_end, load_rate, qdot, *sums, d_zm, d_vzm, d_dzm = self._modal_step_jacobian(
-                *args, *self.gains(h, hp))
-            modal_jacobian = (d_zm, d_vzm, d_dzm)
-        else:
-            q, g_end, load_rate, qdot, *sums = self._modal_step(*args)
         # the end force rate, slope + curvature h, and the speeds on floats (the same
         # operations as on arrays, element by element: the same bits; issue 15)
         start = state.force.tolist()
         slopes = [(f - f0) / h for f, f0 in zip(forces, start, strict=True)]
+        back = None
         if hp > 0:
             hh = h + hp
             back = [(f0 - fb) / hp for f0, fb in zip(start, state.previous_force.tolist(),
@@ -724,23 +723,47 @@ class MovingLoadTrack:
             rates = [s + 0.0 for s in slopes]  # + zero curvature (-0.0 becomes +0.0)
         speeds = [(xe - x0) / h for xe, x0 in zip(x_end.ravel().tolist(), state.x.tolist(),
                                                   strict=True)]
-        new = TrackState(q=q, x=geo.x, force=np.array(forces), modal_load=g_end,
-                         force_rate=np.array(rates), speed=np.array(speeds),
-                         modal_load_rate=load_rate,
+        force, force_rate, speed = np.array(forces), np.array(rates), np.array(speeds)
+        # the modal load quadratic through (t0 - hp, t0, t0 + h) (linear if hp = 0) and the
+        # exact update of q for it, per mode (kernels.modal_step_numpy)
+        args = (E, c0, c1, c2, state.q, state.modal_load, state.previous_load, geo.rows,
+                geo.rows_dx, self.rail.weight, self.rail.eigenvalues, force, h, hp)
+        response: np.ndarray | None = None
+        stacked: np.ndarray | None = None
+        if self._first_pass is not None:
+            # one call: the step, its rail outputs and (with the affine form, for a few
+            # contacts) its Jacobian (kernels_numba.first_pass)
+            fused = affine and force.size <= _FUSED_JACOBIAN_CONTACTS
+            q, g_end, load_rate, qdot, response, stacked = self._first_pass(
+                *args, *self.gains(h, hp), geo.flex, geo.flex_da, geo.flex_db, speed,
+                force_rate, 2 if fused else 1)
+            stacked = stacked if fused else None
+            modal = None
+        else:
+            q, g_end, load_rate, qdot, *sums = self._modal_step(*args)
+            modal = (qdot, *sums)
+        new = TrackState(q=q, x=geo.x, force=force, modal_load=g_end,
+                         force_rate=force_rate, speed=speed, modal_load_rate=load_rate,
                          previous_load=_shared(state.modal_load),
-                         previous_force=_shared(state.force), previous_step=float(h),
+                         previous_force=_shared(state.force), previous_step=h,
                          support_force=_EMPTY, support_force_rate=_EMPTY,
                          previous_support_force=_EMPTY)
         # read-only like TrackState.freeze(): the others are shared read-only arrays already
-        for array in (q, g_end, load_rate, new.force, new.force_rate, new.speed):
+        for array in (q, g_end, load_rate, force, force_rate, speed):
             array.setflags(write=False)
-        out = self._outputs(new, geo, (qdot, *sums))
+        if modal is None:
+            assert response is not None
+            p = force.size
+            qdot.setflags(write=False)
+            response.setflags(write=False)
+            if stacked is not None:
+                stacked.setflags(write=False)
+            out = self._outputs_of(new, geo, response[:p], response[p:], lambda: qdot)
+        else:
+            out = self._outputs(new, geo, modal)
         if affine:
-            speed = new.speed
-            jacobian = (None if modal_jacobian is None
-                        else self._jacobian(geo, speed, h, hp, modal_jacobian))
-            plan = _StepPlan(state, geo, h, hp, speed, new.force, _frozen(out.rail_z),
-                             _frozen(out.rail_vz), jacobian,
+            plan = _StepPlan(state, geo, h, hp, speed, force, out.rail_z, out.rail_vz,
+                             response, stacked, start, back,
                              lambda: self._jacobian(geo, speed, h, hp))
             if len(self._plans) >= _PLAN_CACHE_SIZE:
                 del self._plans[0]
@@ -778,8 +801,6 @@ class MovingLoadTrack:
             previous_load=_shared(state.modal_load), previous_force=_shared(state.force),
             previous_step=h, support_force=_EMPTY, support_force_rate=_EMPTY,
             previous_support_force=_EMPTY)
-        probes = (self._probe_source(new, geo, lambda: new.modal()[3])
-                  if self._probe_slices else None)
-        out = TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_stack=probes,
-                           probe_slices=self._probe_slices, jacobian=plan.jacobian)
+        out = self._outputs_of(new, geo, rail_z, rail_vz, lambda: new.modal()[3])
+        out.jacobian = plan.jacobian
         return new, out

@@ -26,7 +26,7 @@ from ..common.jit import load_kernels
 
 __all__ = ["contact_load", "modal_step_numpy", "modal_jacobian_numpy", "probe_outputs_numpy",
            "compiled_modal_step", "compiled_modal_step_jacobian", "compiled_modal_state",
-           "compiled_contact_geometry"]
+           "compiled_contact_geometry", "compiled_first_pass"]
 
 
 def contact_load(force: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -170,3 +170,15 @@ def compiled_contact_geometry() -> Callable[..., tuple[np.ndarray, ...]] | None:
     module = _compiled_module()
     return None if module is None else module.contact_geometry
 
+
+
+def compiled_first_pass() -> Callable[..., tuple[np.ndarray, ...]] | None:
+    """The numba kernel ``first_pass`` (``kernels_numba.py``): the step of
+    :func:`modal_step_numpy` with its Jacobian, the rail outputs and the step compliance in one
+    call, arguments (those of :func:`modal_step_numpy`, wk, wk_rate, flex, flex_da, flex_db,
+    speed, force_rate, parts: 2 with the Jacobian, 1 without), returning (q, g, dg/dt,
+    dq/dt, (rail_z, rail_vz) stacked (2P,), their (2P, P) Jacobian or zeros); or None.
+    ``force``, ``speed`` and ``force_rate`` must be writeable float arrays (one signature,
+    compiled at initialisation)."""
+    module = _compiled_module()
+    return None if module is None else module.first_pass

@@ -251,3 +251,39 @@ def contact_geometry(rail_x, rail_phi, shapes, residual, probe_residual, x):
                 probe[row, i] += r * n[i, d]
                 probe_dx[row, i] += r * dn[i, d]
     return element, dofs, n, dn, rows, rows_dx, flex, flex_da, flex_db, probe, probe_dx
+
+
+@numba.njit(cache=True, nogil=True)
+def first_pass(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp, wk,
+               wk_rate, flex, flex_da, flex_db, speed, force_rate, parts):
+    """``modal_step`` (``parts`` 1, or 2 with its Jacobian), then the step's rail outputs (and
+    with ``parts`` = 2 its compliance) assembled from them (``dynamics.MovingLoadTrack.
+    _outputs`` and ``compliance.assemble_compliance``, the same expressions element by
+    element) with the residual flexibility between the contacts ``flex`` and its
+    x-derivatives, the contact speeds and end force rates. Returns (q, g, rate, qdot,
+    response, stacked): response (2P,) rail_z then rail_vz, stacked (2P, P) their
+    derivatives with respect to the end forces (zeros with ``parts`` = 1). The compliance is
+    the numpy expressions' bit for bit; the products G F are summed over the contacts in
+    order (numpy's matmul may fuse them: the same to round-off)."""
+    q, g, rate, qdot, sums, jac = modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx,
+                                             weight, lam, force, h, hp, wk, wk_rate, parts)
+    p = force.size
+    response = np.empty(2 * p)
+    stacked = np.zeros((2 * p, p))
+    gain = 1.0 / h + (1.0 / (h + hp) if hp > 0.0 else 0.0)
+    for i in range(p):
+        z = 0.0
+        vr = 0.0
+        vf = 0.0
+        for j in range(p):
+            flex_rate = speed[i] * flex_da[i, j] + flex_db[i, j] * speed[j]
+            z += flex[i, j] * force[j]
+            vr += flex[i, j] * force_rate[j]
+            vf += flex_rate * force[j]
+            if parts >= 2:
+                stacked[i, j] = jac[0, i, j] + flex[i, j]
+                stacked[p + i, j] = ((jac[1, i, j] + flex[i, j] * gain) + flex_rate
+                                     + speed[i] * jac[2, i, j])
+        response[i] = sums[0, i] + z
+        response[p + i] = ((sums[1, i] + vr) + vf) + speed[i] * sums[2, i]
+    return q, g, rate, qdot, response, stacked
