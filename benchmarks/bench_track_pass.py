@@ -7,11 +7,14 @@ same load, and each figure is the best block of the repeats (time.perf_counter).
 
 Per step, as the project's master iterates it: snapshot; pass 1 with the positions the
 master's predictor sends (2e-15 m off the exact ones: new positions), forces, do_step, the
-rail outputs read as floats; the step Jacobian read (every ``jacobian.*`` value, as the
-Newton coupling does after the first pass); pass 2: restore, the exact positions, other
-forces; pass 3: restore, the same positions, other forces; the probes read once. Printed:
+rail outputs read; the step Jacobian read (every ``jacobian.*`` value, as the Newton coupling
+does after the first pass); pass 2: restore, the exact positions, other forces; pass 3:
+restore, the same positions, other forces; the probes read once (every ``probe.*`` value).
+Outputs are read through the getters of the core's ``variables()`` table as the FMI glue
+calls them (grouped getters: each group source once per read). Printed:
 microseconds of each (a pass = restore + inputs + do_step + rail outputs) and of the whole
-step, for the numba kernels and the numpy fallback (``RAILCOSIM_NUMBA=0``). The new path
+step (also as the block's CPU time, time.process_time: what a busy machine's waits leave
+out), for the numba kernels and the numpy fallback (``RAILCOSIM_NUMBA=0``). The new path
 computes the modal state of a repeated pass when it is read (here by the probes), so the
 whole step is the fair comparison.
 
@@ -73,7 +76,29 @@ def _core(package: str, numba: bool, bays: int, contacts: int, x0: list[float]):
         core.set_input("x", i, x)
     assert core.exit_initialisation() is None
     assert core.setup().track.compiled == numba
+    getters = {spec.name: get for spec, get, _ in core.variables()}
+    n = len(x0)
+    core.bench_reads = {
+        "rail": [getters[f"contact[{i + 1}].{q}"] for i in range(n) for q in ("rail_z",
+                                                                            "rail_vz")],
+        "jacobian": [get for name, get in getters.items() if name.startswith("jacobian.")],
+        "probes": [get for name, get in getters.items() if name.startswith("probe.")]}
     return core
+
+
+def _read(getters: list) -> list[float]:
+    """The values of ``getters`` as the FMI glue reads them: each distinct group source once
+    and indexed (grouped getters, issue 15), else every getter."""
+    values, sources = [], {}
+    for get in getters:
+        source = getattr(get, "group_source", None)
+        if source is None:
+            values.append(float(get()))
+            continue
+        if source not in sources:
+            sources[source] = source()
+        values.append(sources[source][get.group_index])
+    return values
 
 
 def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
@@ -81,11 +106,13 @@ def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
     import math
 
     n = len(x0)
+    reads = core.bench_reads
     parts = dict.fromkeys(("pass 1 (new positions)", "pass 2 (exact positions)",
                            "pass 3 (same positions)", "Jacobian read", "probes read",
                            "snapshot"), 0.0)
     names = list(parts)
     t = core._run.time
+    cpu = time.process_time()
     for k in range(k0, k0 + steps):
         started = time.perf_counter()
         saved = core.snapshot()
@@ -98,19 +125,19 @@ def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
                 core.set_input("x", i, x0[i] + SPEED * H * k + (2e-15 if p == 0 else 0.0))
                 core.set_input("force", i, 89.5e3 + 2e3 * math.sin(k / 9 + i) + 10.0 * p)
             assert core.do_step(t, H) is None
-            out = core.current_outputs()
-            [float(out.rail_z[i]) + float(out.rail_vz[i]) for i in range(n)]
+            _read(reads["rail"])
             parts[names[p]] += time.perf_counter() - started
             if p == 0:
                 started = time.perf_counter()
-                d_z, d_vz = core.step_compliance()
-                [float(d[i, j]) for d in (d_z, d_vz) for i in range(n) for j in range(n)]
+                _read(reads["jacobian"])
                 parts["Jacobian read"] += time.perf_counter() - started
         started = time.perf_counter()
-        [out.probes[name] for name in out.probes]
+        _read(reads["probes"])
         parts["probes read"] += time.perf_counter() - started
         t += H
+    cpu = time.process_time() - cpu
     parts["whole step (all above)"] = sum(parts.values())
+    parts["whole step, CPU time"] = cpu
     return {key: value / steps for key, value in parts.items()}
 
 

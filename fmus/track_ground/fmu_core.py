@@ -174,28 +174,51 @@ def default_values() -> dict[str, Any]:
 
 
 class _Outputs:
-    """Outputs at the FMU's current time (arrays per contact; probes name -> z, v, a).
+    """Outputs at the FMU's current time (per contact; probes name -> z, v, a).
 
-    Never changed after it is made (read-only arrays), so FMU snapshots share it; the probe
+    Never changed after it is made (read-only arrays, made when first read from the rail
+    deflection's arrays and the irregularity's floats), so FMU snapshots share it; the probe
     values are computed when first read if made with ``probe_source`` (a function giving
     them as one list, :meth:`_Probes.flat`)."""
 
     def __init__(self, deflection: np.ndarray, deflection_rate: np.ndarray,
-                 irregularity: np.ndarray, irregularity_rate: np.ndarray,
+                 irregularity: list[float], irregularity_rate: list[float],
                  probes: list[float] | None = None,
                  probe_source: Callable[[], list[float]] | None = None) -> None:
         self.deflection = deflection
         self.deflection_rate = deflection_rate
-        self.irregularity = irregularity
-        self.irregularity_rate = irregularity_rate
-        self.rail_z = deflection + irregularity
-        self.rail_vz = deflection_rate + irregularity_rate
-        for array in (deflection, deflection_rate, irregularity, irregularity_rate,
-                      self.rail_z, self.rail_vz):
-            array.setflags(write=False)
+        deflection.setflags(write=False)
+        deflection_rate.setflags(write=False)
+        self._irregularity = irregularity
+        self._irregularity_rate = irregularity_rate
+        self._arrays: dict[str, np.ndarray] = {}
         self._probe_list = probes
         self._probe_source = probe_source
         self._contact_list: list[float] | None = None
+
+    def _array(self, name: str, values: Callable[[], list[float]]) -> np.ndarray:
+        array = self._arrays.get(name)
+        if array is None:
+            array = self._arrays[name] = np.array(values(), dtype=float)
+            array.setflags(write=False)
+        return array
+
+    @property
+    def irregularity(self) -> np.ndarray:
+        return self._array("irregularity", lambda: self._irregularity)
+
+    @property
+    def irregularity_rate(self) -> np.ndarray:
+        return self._array("irregularity_rate", lambda: self._irregularity_rate)
+
+    @property
+    def rail_z(self) -> np.ndarray:
+        """Deflection + irregularity (the sums of :meth:`contact_values`)."""
+        return self._array("rail_z", lambda: self.contact_values()[0::4])
+
+    @property
+    def rail_vz(self) -> np.ndarray:
+        return self._array("rail_vz", lambda: self.contact_values()[1::4])
 
     def probe_values(self) -> list[float]:
         """The probe outputs as floats, group by group in ``_PROBE_GROUPS`` order, (z, vz, az)
@@ -216,15 +239,15 @@ class _Outputs:
         """Per contact i: rail_z, rail_vz, rail_deflection, irregularity, as floats (contact
         by contact; made once)."""
         if self._contact_list is None:
-            self._contact_list = [value for row in zip(
-                self.rail_z.tolist(), self.rail_vz.tolist(), self.deflection.tolist(),
-                self.irregularity.tolist(), strict=True) for value in row]
+            self._contact_list = [value for d, dr, z, zr in zip(
+                self.deflection.tolist(), self.deflection_rate.tolist(), self._irregularity,
+                self._irregularity_rate, strict=True) for value in (d + z, dr + zr, d, z)]
         return self._contact_list
 
     def copy(self) -> _Outputs:
         """An independent copy (new arrays; the probes computed)."""
         return _Outputs(self.deflection.copy(), self.deflection_rate.copy(),
-                        self.irregularity.copy(), self.irregularity_rate.copy(),
+                        list(self._irregularity), list(self._irregularity_rate),
                         list(self.probe_values()))
 
 
@@ -348,7 +371,7 @@ class _RailSurface:
     def __init__(self, values: Mapping[str, Any], default_profile: Path | None,
                  reuse: bool = True) -> None:
         self.reuse = reuse
-        self._values: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._values: dict[bytes, tuple[list[float], list[float]]] = {}
         source = str(values["irregularity"]).strip()
         self.offset = float(values["irregularity_offset"])
         self.scale = float(values["irregularity_scale"])
@@ -386,32 +409,31 @@ class _RailSurface:
                         f"[{self.profile.start!r}, {self.profile.end!r}] m")
         return None
 
-    def evaluate(self, x: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(irregularity m, its rate v dz/dx m/s) under contacts at x moving at ``speed``.
+    def evaluate(self, x: np.ndarray, speed: np.ndarray) -> tuple[list[float], list[float]]:
+        """(irregularity m, its rate v dz/dx m/s) under contacts at x moving at ``speed``, as
+        floats (the numbers of the arrays scale z(x + offset) and their slope times speed).
 
         The profile's value and slope at the last few exact positions are kept (a master's
         passes over one step ask for the same positions); ``reuse = False`` recomputes."""
         if self.profile is None:
-            return np.zeros_like(x), np.zeros_like(x)
+            zeros = [0.0] * x.size
+            return zeros, zeros
         key = x.tobytes()
         found = self._values.get(key) if self.reuse else None
         if found is None:
             if self._pieces is not None and self.reuse and x.size <= _FEW_POINTS:
                 # the profile's value and slope on floats (the positions were checked)
                 values, slopes = self._pieces.evaluate([xi + self.offset for xi in x.tolist()])
-                found = (np.array([self.scale * z for z in values]),
-                         np.array([self.scale * z for z in slopes]))
+                found = ([self.scale * z for z in values], [self.scale * z for z in slopes])
             else:
                 d = x + self.offset
-                found = (self.scale * self.profile.irregularity(d),
-                         self.scale * self.profile.slope(d))
-            for array in found:
-                array.flags.writeable = False
+                found = ((self.scale * self.profile.irregularity(d)).tolist(),
+                         (self.scale * self.profile.slope(d)).tolist())
             if self.reuse:
                 if len(self._values) >= 8:
                     self._values.pop(next(iter(self._values)))
                 self._values[key] = found
-        return found[0], found[1] * speed
+        return found[0], [slope * v for slope, v in zip(found[1], speed.tolist(), strict=True)]
 
 
 _FEW_POINTS = 8
@@ -553,8 +575,7 @@ class TrackFmuCore:
         self._step_jacobian: tuple[Any, np.ndarray, np.ndarray] | None = None
         # the step compliance as Python floats for the jacobian.* getters, with the step and
         # the kept Jacobian it belongs to (n^2 getters per matrix read it: 512 at 16 contacts)
-        self._compliance_floats: tuple[Any, Any, tuple[list, list]] | None = None
-        self._compliance_list: tuple[Any, list[float]] | None = None
+        self._compliance_floats: tuple[Any, Any, list[float]] | None = None
         self._last_jacobian: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
         """The stepper's own Jacobian of the last step, if it has one (affine form)."""
 
@@ -801,26 +822,23 @@ class TrackFmuCore:
         return self._step_jacobian[1], self._step_jacobian[2]
 
     def compliance_values(self) -> tuple[list[list[float]], list[list[float]]]:
-        """:meth:`step_compliance` as nested lists of floats, made once per step (the getters
-        of the ``jacobian.*`` outputs read them)."""
+        """:meth:`step_compliance` as nested lists of floats (from :meth:`compliance_list`)."""
+        flat, n = self.compliance_list(), self._n
+        return ([flat[i * n:(i + 1) * n] for i in range(n)],
+                [flat[(n + i) * n:(n + i + 1) * n] for i in range(n)])
+
+    def compliance_list(self) -> list[float]:
+        """:meth:`step_compliance` as one list of floats, d rail_z / d force then
+        d rail_vz / d force, row by row; made once per step (the ``jacobian.*`` getters'
+        group source: 2 n^2 values, 512 at 16 contacts)."""
         cached = self._compliance_floats
         if cached is not None and cached[0] is self._last_step and (
                 cached[1] is self._last_jacobian):
             return cached[2]
         d_z, d_vz = self.step_compliance()
-        values = (d_z.tolist(), d_vz.tolist())
+        values = d_z.ravel().tolist() + d_vz.ravel().tolist()
         self._compliance_floats = (self._last_step, self._last_jacobian, values)
         return values
-
-    def compliance_list(self) -> list[float]:
-        """:meth:`compliance_values` flattened: d rail_z / d force then d rail_vz / d force,
-        row by row (the ``jacobian.*`` getters' group source)."""
-        values = self.compliance_values()
-        cached = self._compliance_list
-        if cached is None or cached[0] is not values:
-            cached = self._compliance_list = (
-                values, [value for matrix in values for row in matrix for value in row])
-        return cached[1]
 
     def step_jacobian_declaration(self) -> tuple[list[tuple[str, str, str]], list[str]]:
         """What the FMU declares in its StepJacobian vendor annotation (docs/orchestrator.md,
