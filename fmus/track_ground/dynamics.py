@@ -306,8 +306,8 @@ class _StepPlan:
     as Python floats (the end force rate of another pass from the same expressions as
     ``MovingLoadTrack.step``'s, on floats: the same numbers)."""
 
-    __slots__ = ("state", "geo", "h", "hp", "speed", "x", "force", "response", "start_force",
-                 "back", "_jacobian", "_stacked", "_make_jacobian")
+    __slots__ = ("state", "geo", "h", "hp", "speed", "x", "tolerance", "force", "response",
+                 "start_force", "back", "_jacobian", "_stacked", "_make_jacobian")
 
     def __init__(self, state: TrackState, geo: ContactGeometry, h: float, hp: float,
                  speed: np.ndarray, force: np.ndarray, rail_z: np.ndarray,
@@ -320,6 +320,8 @@ class _StepPlan:
         self.hp = hp
         self.speed = speed
         self.x = geo.x.tolist()
+        # how far another pass's end positions may lie from these and still be this step
+        self.tolerance = [SAME_POSITION_ULPS * _ULP * max(abs(b), 1.0) for b in self.x]
         self.force = force
         if response is None:
             response = np.concatenate((_frozen(rail_z), _frozen(rail_vz)))
@@ -676,8 +678,8 @@ class MovingLoadTrack:
         for plan in reversed(self._plans):
             if plan.state is not state or plan.h != h or len(plan.x) != len(x):
                 continue
-            for a, b in zip(x, plan.x, strict=True):
-                if abs(a - b) > SAME_POSITION_ULPS * _ULP * max(abs(b), 1.0):
+            for a, b, tolerance in zip(x, plan.x, plan.tolerance, strict=True):
+                if abs(a - b) > tolerance:
                     break
             else:
                 return plan

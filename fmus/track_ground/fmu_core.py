@@ -268,8 +268,9 @@ class _Runtime:
     """Outputs at ``time`` after initialisation (before it they are computed on demand)."""
 
     def copy(self, share: bool = True) -> _Runtime:
-        """Independent copy for a snapshot. The inputs and the parameter values are copied
-        (they are changed in place by the setters); the state and the outputs are read-only
+        """Independent copy for a snapshot. The inputs and, before the end of initialisation,
+        the parameter values are copied (they are changed in place by the setters; parameters
+        are fixed afterwards, so shared); the state and the outputs are read-only
         (``TrackState.freeze``, ``_Outputs``), so ``share`` keeps the same objects, which is
         safe however often a snapshot is restored; ``share=False`` copies them too (the
         previous behaviour)."""
@@ -277,7 +278,10 @@ class _Runtime:
         if not share:
             state = None if state is None else state.copy().freeze()
             outputs = None if outputs is None else outputs.copy()
-        return _Runtime(values=dict(self.values), x=self.x.copy(), force=self.force.copy(),
+        # the parameter values cannot change after initialisation (set_parameter refuses):
+        # then shared, else copied
+        values = self.values if self.initialised and share else dict(self.values)
+        return _Runtime(values=values, x=self.x.copy(), force=self.force.copy(),
                         start_time=self.start_time, time=self.time,
                         initialised=self.initialised, state=state, outputs=outputs)
 
