@@ -699,7 +699,7 @@ class MovingLoadTrack:
         x_end = np.asarray(x_end, dtype=float)
         force_end = np.asarray(force_end, dtype=float)
         forces = force_end.tolist()
-        if not all(math.isfinite(f) for f in forces):
+        if not all(map(math.isfinite, forces)):
             raise ValueError(f"contact forces must be finite, got {forces}")
         h = float(h)
         affine = self.affine and self.reuse

@@ -401,6 +401,13 @@ class _RailSurface:
         if type(self.profile) is SmoothProfile:
             self._pieces = _SplinePieces(self.profile)
 
+    def covers(self, x: list[float]) -> bool:
+        """Whether every position lies on the profile (the test of :meth:`check`)."""
+        if self.profile is None:
+            return True
+        start, end, offset = self.profile.start, self.profile.end, self.offset
+        return all(start <= xi + offset <= end for xi in x)
+
     def check(self, x: np.ndarray | list[float]) -> str | None:
         """None, or why a contact position lies outside the profile."""
         if self.profile is None:
@@ -764,25 +771,29 @@ class TrackFmuCore:
                     f"{run.time!r} s (restore a state or step from the FMU's time)")
         if not (math.isfinite(step_size) and step_size > 0.0):
             return f"step size {step_size!r} s: must be a finite positive number"
-        def where() -> str:
-            return f"step from t = {current_time!r} s over {step_size!r} s not completed"
-
         xs, forces = run.x.tolist(), run.force.tolist()
-        for i in range(self._n):
-            if not math.isfinite(xs[i]):
-                return f"{where()}: contact[{i + 1}].x = {xs[i]!r} m is not finite"
-            if not math.isfinite(forces[i]):
-                return f"{where()}: contact[{i + 1}].force = {forces[i]!r} N is not finite"
         setup = self.setup()
-        reason = _off_track(xs, setup.params.track_length) or setup.surface.check(xs)
-        if reason is not None:
-            return f"{where()}: {reason}"
+        length = setup.params.track_length
+        # one check of every input (a NaN or infinite x fails the range test too); the
+        # reason, if any, from the checks one by one
+        if not (all(0.0 <= x <= length for x in xs) and all(map(math.isfinite, forces))
+                and setup.surface.covers(xs)):
+            where = f"step from t = {current_time!r} s over {step_size!r} s not completed"
+            for i in range(self._n):
+                if not math.isfinite(xs[i]):
+                    return f"{where}: contact[{i + 1}].x = {xs[i]!r} m is not finite"
+                if not math.isfinite(forces[i]):
+                    return f"{where}: contact[{i + 1}].force = {forces[i]!r} N is not finite"
+            reason = _off_track(xs, length) or setup.surface.check(xs)
+            assert reason is not None
+            return f"{where}: {reason}"
         assert run.state is not None
         try:
             state, out = setup.track.step(run.state, run.x, run.force, step_size)
             outputs = self._compose(setup, state, out)
         except ValueError as error:  # names the contact and its position
-            return f"{where()}: {error}"
+            return (f"step from t = {current_time!r} s over {step_size!r} s not completed: "
+                    f"{error}")
         # the step's positions and speeds are read-only in the state: shared, not copied
         self._last_step = (_kept(state.x), _kept(state.speed), float(step_size),
                            float(run.state.previous_step))
