@@ -19,7 +19,11 @@ computes the modal state of a repeated pass when it is read (here by the probes)
 whole step is the fair comparison.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_track_pass.py [--base REV] [--bays 100]
-        [--contacts 2] [--steps 100] [--repeats 5]
+        [--contacts 2] [--steps 100] [--repeats 5] [--compare STEPS]
+
+``--compare 300`` compares instead: every value read (rail outputs of each pass, Jacobian,
+probes) over 300 steps, base against new, how many are equal and the largest difference
+relative to its series' peak.
 
 The modal model comes from the on-disk cache (reduced first if missing: a minute for 100
 bays). ``--contacts 16``: a train's wheels 1.8 m apart.
@@ -141,6 +145,49 @@ def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
     return {key: value / steps for key, value in parts.items()}
 
 
+def _outputs(core, x0: list[float], steps: int) -> dict[str, list[list[float]]]:
+    """Every value the protocol of :func:`_block` reads over ``steps`` steps: the rail
+    outputs of each pass, the Jacobian after the first, the probes once a step."""
+    import math
+
+    n, t = len(x0), core._run.time
+    rows: dict[str, list[list[float]]] = {"rail": [], "jacobian": [], "probes": []}
+    for k in range(1, steps + 1):
+        saved = core.snapshot()
+        for p in range(3):
+            if p:
+                core.restore(saved)
+            for i in range(n):
+                core.set_input("x", i, x0[i] + SPEED * H * k + (2e-15 if p == 0 else 0.0))
+                core.set_input("force", i, 89.5e3 + 2e3 * math.sin(k / 9 + i) + 10.0 * p)
+            assert core.do_step(t, H) is None
+            rows["rail"].append(_read(core.bench_reads["rail"]))
+            if p == 0:
+                rows["jacobian"].append(_read(core.bench_reads["jacobian"]))
+        rows["probes"].append(_read(core.bench_reads["probes"]))
+        t += H
+    return rows
+
+
+def _compare(cores: dict, x0: list[float], steps: int) -> None:
+    """Print how the new path's outputs differ from the base's (--compare)."""
+    import numpy as np
+
+    for numba in (True, False):
+        base = _outputs(cores[("base", numba)], x0, steps)
+        new = _outputs(cores[("new", numba)], x0, steps)
+        equal = total = 0
+        worst = {}
+        for label in base:
+            a, b = np.array(base[label]), np.array(new[label])
+            equal, total = equal + int(np.sum(a == b)), total + a.size
+            worst[label] = float(np.max(np.max(np.abs(a - b), axis=0)
+                                        / np.maximum(np.max(np.abs(a), axis=0), 1e-300)))
+        print(f"{'numba' if numba else 'numpy'}: {equal} of {total} values "
+              f"equal over {steps} steps; largest difference / its series' peak: "
+              + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--base", default=BASE, help="git revision of the old path")
@@ -148,6 +195,8 @@ def main() -> None:
     ap.add_argument("--contacts", type=int, default=2)
     ap.add_argument("--steps", type=int, default=100, help="steps per block")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--compare", type=int, default=0, metavar="STEPS",
+                    help="instead of timing: compare the outputs over STEPS steps")
     args = ap.parse_args()
     x0 = [9.0023 - (2.9 if args.contacts == 2 else 1.8) * i for i in range(args.contacts)]
     if args.contacts > 2:
@@ -159,6 +208,9 @@ def main() -> None:
                     for label, package in (("base", base), ("new", "railcosim_fmus"))}
         cores = {key: _core(package, numba, args.bays, args.contacts, x0)
                  for key, (package, numba) in variants.items()}
+        if args.compare:
+            _compare(cores, x0, args.compare)
+            return
         best: dict[tuple, dict[str, float]] = {}
         k0 = 1
         for _ in range(args.repeats):
