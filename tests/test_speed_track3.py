@@ -79,6 +79,8 @@ def test_grouped_getters_equal_their_sources_and_the_previous_getters(ci_track, 
     grouped = [(name, get) for name, get in outputs if hasattr(get, "group_source")]
     n = core.contact_count
     assert len(grouped) == len(outputs) == 4 * n + 2 * n * n + 3 * len(_PROBE_GROUPS)
+    # three sources, each one object (the glue calls each distinct one once per read)
+    assert len({id(get.group_source) for _, get in grouped}) == 3
 
     def check() -> None:
         for name, get in grouped:

@@ -929,6 +929,7 @@ class TrackFmuCore:
                 add(VariableSpec(f"contact[{i + 1}].{suffix}", "output", "continuous", unit,
                                  text.format(k=i + 1)), _grouped(contact_source, 4 * i + k),
                     None)
+        jacobian_source = self.compliance_list  # one object: the glue reads it once per call
         for which, (output, unit) in enumerate((("rail_z", "m/N"), ("rail_vz", "m/(s.N)"))):
             for i in range(n):
                 for j in range(n):
@@ -938,7 +939,7 @@ class TrackFmuCore:
                                      "over the last step (end-of-step forces, the state at "
                                      "its start and the positions fixed; compliance.py); 0 "
                                      "before the first step"),
-                        _grouped(self.compliance_list, (which * n + i) * n + j), None)
+                        _grouped(jacobian_source, (which * n + i) * n + j), None)
         probe_text = {
             "rail_at_sleeper": "rail (deflection, no irregularity) above sleeper probe_sleeper",
             "sleeper": "sleeper probe_sleeper",
