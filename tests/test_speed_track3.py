@@ -7,8 +7,13 @@ restored at the exact positions with other forces; the probes read once a step):
 
 - the grouped getters (``group_source``/``group_index``, the FMI glue's protocol): every output
   getter equals its group source's entry bit for bit, and the sources give the numbers of the
-  per-variable path before them (the outputs' arrays, ``step_compliance``, the probe dict of
-  ``_Probes.values``);
+  code before them (the rail sums on arrays with the profile's scipy splines,
+  ``step_compliance``, the probes by the session-7 expressions and ``_Probes.values``), with
+  numba and with the numpy fallback;
+- the merged two-contact loop of the step kernel equals its general loops bit for bit;
+- the compiled first pass (``kernels_numba.first_pass``) equals the step kernel followed by the
+  numpy assembly of the rail outputs and the compliance (bit for bit but the G F products:
+  1e-15).
 """
 
 from __future__ import annotations
@@ -89,11 +94,20 @@ def test_grouped_getters_equal_their_sources_and_the_previous_getters(ci_track, 
             assert np.array_equal(value, get.group_source()[get.group_index]), name
         values = {name: get() for name, get in grouped}
         out = core.current_outputs()
+        # the irregularity from the profile's scipy splines, the sums on arrays (the code
+        # before the outputs on floats)
+        state, surface = core._run.state, core.setup().surface
+        at = state.x + surface.offset
+        irregularity = surface.scale * surface.profile.irregularity(at)
+        rate = surface.scale * surface.profile.slope(at) * state.speed
         for i in range(n):
-            for suffix, array in (("rail_z", out.rail_z), ("rail_vz", out.rail_vz),
+            for suffix, array in (("rail_z", out.deflection + irregularity),
+                                  ("rail_vz", out.deflection_rate + rate),
                                   ("rail_deflection", out.deflection),
-                                  ("irregularity", out.irregularity)):
-                assert values[f"contact[{i + 1}].{suffix}"] == array[i]
+                                  ("irregularity", irregularity)):
+                assert values[f"contact[{i + 1}].{suffix}"] == array[i], suffix
+            assert out.rail_z[i] == values[f"contact[{i + 1}].rail_z"]
+            assert out.rail_vz[i] == values[f"contact[{i + 1}].rail_vz"]
         d_z, d_vz = core.step_compliance()
         for which, matrix in (("rail_z", d_z), ("rail_vz", d_vz)):
             for i in range(n):
