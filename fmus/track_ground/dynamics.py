@@ -43,8 +43,9 @@ same bit for bit.
 
 Affine passes (issue 15; ``affine=True``, which the track FMU sets). For a given start state,
 end positions and h the step is affine in the end forces (:mod:`.compliance`): the first call
-computes it as above and keeps its outputs and Jacobian (:class:`_StepPlan`; the compiled
-kernel computes the Jacobian in the same loop); a repeated call with other forces, a master's
+computes it as above and keeps its outputs and Jacobian (:class:`_StepPlan`; compiled, one
+kernel call, ``kernels_numba.first_pass``, gives the step, its rail outputs and its Jacobian);
+a repeated call with other forces, a master's
 next pass, costs a (2P, P) product, and its state's modal arrays are computed only when read
 (:class:`_PendingTrackState`: by the next step, the probes or a copy), by the same kernel, so
 they equal a direct step's. Outputs agree with a direct step to round-off (tested to 1e-12,
@@ -90,8 +91,8 @@ _PLAN_CACHE_SIZE = 4
 
 _FUSED_JACOBIAN_CONTACTS = 4
 """Up to this many contacts the compiled first pass computes the step's Jacobian in the same
-loop (it adds less than a third); with more, the Jacobian (P^2 sums over the modes) is made
-when first needed, by BLAS."""
+call (``kernels_numba.first_pass``; it adds less than a half); with more, the Jacobian (P^2
+sums over the modes) is made when first needed, by BLAS."""
 
 SAME_POSITION_ULPS = 4
 """With ``affine``: end positions within this many units in the last place (of max(|x|, 1 m))

@@ -11,7 +11,9 @@ in another order, so it agrees with numpy to round-off (tested to 1e-12 relative
 :func:`modal_jacobian_numpy` gives the modal parts of the step compliance (the derivatives of
 the three contractions with respect to the end forces, :mod:`.compliance`); the compiled
 ``modal_step_jacobian`` computes them in the same loop as the step (for a few contacts they
-cost less than a third of it), so a first pass at new positions also has the step's Jacobian.
+cost less than a third of it), so a first pass at new positions also has the step's Jacobian;
+``first_pass`` adds the rail outputs and the step compliance assembled from them in the same
+call (the track's first pass at new positions in one kernel call, issue 15 session 8).
 """
 
 from __future__ import annotations
