@@ -606,8 +606,8 @@ class MovingLoadTrack:
             # residual part of a probe velocity: G dF/dt + (dG/dt following the contacts) F
             qdot = modal_rate()
             return probe_outputs_numpy(prows, state.q, qdot, state.modal_load_rate, lam,
-                                 geo.probe_resid, geo.probe_resid_dx, state.force,
-                                 state.force_rate, state.speed)
+                                       geo.probe_resid, geo.probe_resid_dx, state.force,
+                                       state.force_rate, state.speed)
 
         return probes
 
