@@ -7,16 +7,23 @@ same load, and each figure is the best block of the repeats (time.perf_counter).
 
 Per step, as the project's master iterates it: snapshot; pass 1 with the positions the
 master's predictor sends (2e-15 m off the exact ones: new positions), forces, do_step, the
-rail outputs read as floats; the step Jacobian read (every ``jacobian.*`` value, as the
-Newton coupling does after the first pass); pass 2: restore, the exact positions, other
-forces; pass 3: restore, the same positions, other forces; the probes read once. Printed:
+rail outputs read; the step Jacobian read (every ``jacobian.*`` value, as the Newton coupling
+does after the first pass); pass 2: restore, the exact positions, other forces; pass 3:
+restore, the same positions, other forces; the probes read once (every ``probe.*`` value).
+Outputs are read through the getters of the core's ``variables()`` table as the FMI glue
+calls them (grouped getters: each group source once per read). Printed:
 microseconds of each (a pass = restore + inputs + do_step + rail outputs) and of the whole
-step, for the numba kernels and the numpy fallback (``RAILCOSIM_NUMBA=0``). The new path
+step (also as the block's CPU time, time.process_time: what a busy machine's waits leave
+out), for the numba kernels and the numpy fallback (``RAILCOSIM_NUMBA=0``). The new path
 computes the modal state of a repeated pass when it is read (here by the probes), so the
 whole step is the fair comparison.
 
     OPENBLAS_NUM_THREADS=1 python benchmarks/bench_track_pass.py [--base REV] [--bays 100]
-        [--contacts 2] [--steps 100] [--repeats 5]
+        [--contacts 2] [--steps 100] [--repeats 5] [--compare STEPS]
+
+``--compare 300`` compares instead: every value read (rail outputs of each pass, Jacobian,
+probes) over 300 steps, base against new, how many are equal and the largest difference
+relative to its series' peak.
 
 The modal model comes from the on-disk cache (reduced first if missing: a minute for 100
 bays). ``--contacts 16``: a train's wheels 1.8 m apart.
@@ -73,7 +80,29 @@ def _core(package: str, numba: bool, bays: int, contacts: int, x0: list[float]):
         core.set_input("x", i, x)
     assert core.exit_initialisation() is None
     assert core.setup().track.compiled == numba
+    getters = {spec.name: get for spec, get, _ in core.variables()}
+    n = len(x0)
+    core.bench_reads = {
+        "rail": [getters[f"contact[{i + 1}].{q}"] for i in range(n) for q in ("rail_z",
+                                                                            "rail_vz")],
+        "jacobian": [get for name, get in getters.items() if name.startswith("jacobian.")],
+        "probes": [get for name, get in getters.items() if name.startswith("probe.")]}
     return core
+
+
+def _read(getters: list) -> list[float]:
+    """The values of ``getters`` as the FMI glue reads them: each distinct group source once
+    and indexed (grouped getters, issue 15), else every getter."""
+    values, sources = [], {}
+    for get in getters:
+        source = getattr(get, "group_source", None)
+        if source is None:
+            values.append(float(get()))
+            continue
+        if source not in sources:
+            sources[source] = source()
+        values.append(sources[source][get.group_index])
+    return values
 
 
 def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
@@ -81,11 +110,13 @@ def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
     import math
 
     n = len(x0)
+    reads = core.bench_reads
     parts = dict.fromkeys(("pass 1 (new positions)", "pass 2 (exact positions)",
                            "pass 3 (same positions)", "Jacobian read", "probes read",
                            "snapshot"), 0.0)
     names = list(parts)
     t = core._run.time
+    cpu = time.process_time()
     for k in range(k0, k0 + steps):
         started = time.perf_counter()
         saved = core.snapshot()
@@ -98,20 +129,63 @@ def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
                 core.set_input("x", i, x0[i] + SPEED * H * k + (2e-15 if p == 0 else 0.0))
                 core.set_input("force", i, 89.5e3 + 2e3 * math.sin(k / 9 + i) + 10.0 * p)
             assert core.do_step(t, H) is None
-            out = core.current_outputs()
-            [float(out.rail_z[i]) + float(out.rail_vz[i]) for i in range(n)]
+            _read(reads["rail"])
             parts[names[p]] += time.perf_counter() - started
             if p == 0:
                 started = time.perf_counter()
-                d_z, d_vz = core.step_compliance()
-                [float(d[i, j]) for d in (d_z, d_vz) for i in range(n) for j in range(n)]
+                _read(reads["jacobian"])
                 parts["Jacobian read"] += time.perf_counter() - started
         started = time.perf_counter()
-        [out.probes[name] for name in out.probes]
+        _read(reads["probes"])
         parts["probes read"] += time.perf_counter() - started
         t += H
+    cpu = time.process_time() - cpu
     parts["whole step (all above)"] = sum(parts.values())
+    parts["whole step, CPU time"] = cpu
     return {key: value / steps for key, value in parts.items()}
+
+
+def _outputs(core, x0: list[float], steps: int) -> dict[str, list[list[float]]]:
+    """Every value the protocol of :func:`_block` reads over ``steps`` steps: the rail
+    outputs of each pass, the Jacobian after the first, the probes once a step."""
+    import math
+
+    n, t = len(x0), core._run.time
+    rows: dict[str, list[list[float]]] = {"rail": [], "jacobian": [], "probes": []}
+    for k in range(1, steps + 1):
+        saved = core.snapshot()
+        for p in range(3):
+            if p:
+                core.restore(saved)
+            for i in range(n):
+                core.set_input("x", i, x0[i] + SPEED * H * k + (2e-15 if p == 0 else 0.0))
+                core.set_input("force", i, 89.5e3 + 2e3 * math.sin(k / 9 + i) + 10.0 * p)
+            assert core.do_step(t, H) is None
+            rows["rail"].append(_read(core.bench_reads["rail"]))
+            if p == 0:
+                rows["jacobian"].append(_read(core.bench_reads["jacobian"]))
+        rows["probes"].append(_read(core.bench_reads["probes"]))
+        t += H
+    return rows
+
+
+def _compare(cores: dict, x0: list[float], steps: int) -> None:
+    """Print how the new path's outputs differ from the base's (--compare)."""
+    import numpy as np
+
+    for numba in (True, False):
+        base = _outputs(cores[("base", numba)], x0, steps)
+        new = _outputs(cores[("new", numba)], x0, steps)
+        equal = total = 0
+        worst = {}
+        for label in base:
+            a, b = np.array(base[label]), np.array(new[label])
+            equal, total = equal + int(np.sum(a == b)), total + a.size
+            worst[label] = float(np.max(np.max(np.abs(a - b), axis=0)
+                                        / np.maximum(np.max(np.abs(a), axis=0), 1e-300)))
+        print(f"{'numba' if numba else 'numpy'}: {equal} of {total} values "
+              f"equal over {steps} steps; largest difference / its series' peak: "
+              + ", ".join(f"{k} {v:.1e}" for k, v in worst.items()))
 
 
 def main() -> None:
@@ -121,6 +195,8 @@ def main() -> None:
     ap.add_argument("--contacts", type=int, default=2)
     ap.add_argument("--steps", type=int, default=100, help="steps per block")
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--compare", type=int, default=0, metavar="STEPS",
+                    help="instead of timing: compare the outputs over STEPS steps")
     args = ap.parse_args()
     x0 = [9.0023 - (2.9 if args.contacts == 2 else 1.8) * i for i in range(args.contacts)]
     if args.contacts > 2:
@@ -132,6 +208,9 @@ def main() -> None:
                     for label, package in (("base", base), ("new", "railcosim_fmus"))}
         cores = {key: _core(package, numba, args.bays, args.contacts, x0)
                  for key, (package, numba) in variants.items()}
+        if args.compare:
+            _compare(cores, x0, args.compare)
+            return
         best: dict[tuple, dict[str, float]] = {}
         k0 = 1
         for _ in range(args.repeats):

@@ -43,8 +43,9 @@ same bit for bit.
 
 Affine passes (issue 15; ``affine=True``, which the track FMU sets). For a given start state,
 end positions and h the step is affine in the end forces (:mod:`.compliance`): the first call
-computes it as above and keeps its outputs and Jacobian (:class:`_StepPlan`; the compiled
-kernel computes the Jacobian in the same loop); a repeated call with other forces, a master's
+computes it as above and keeps its outputs and Jacobian (:class:`_StepPlan`; compiled, one
+kernel call, ``kernels_numba.first_pass``, gives the step, its rail outputs and its Jacobian);
+a repeated call with other forces, a master's
 next pass, costs a (2P, P) product, and its state's modal arrays are computed only when read
 (:class:`_PendingTrackState`: by the next step, the probes or a copy), by the same kernel, so
 they equal a direct step's. Outputs agree with a direct step to round-off (tested to 1e-12,
@@ -65,11 +66,12 @@ import numpy as np
 from .compliance import assemble_compliance
 from .kernels import (
     compiled_contact_geometry,
+    compiled_first_pass,
     compiled_modal_state,
     compiled_modal_step,
-    compiled_modal_step_jacobian,
     modal_jacobian_numpy,
     modal_step_numpy,
+    probe_outputs_numpy,
 )
 from .modal import ModalModel, exponential_step_coefficients, quadratic_step_coefficient
 from .rail import ModalRail, RailLocation
@@ -89,8 +91,8 @@ _PLAN_CACHE_SIZE = 4
 
 _FUSED_JACOBIAN_CONTACTS = 4
 """Up to this many contacts the compiled first pass computes the step's Jacobian in the same
-loop (it adds less than a third); with more, the Jacobian (P^2 sums over the modes) is made
-when first needed, by BLAS."""
+call (``kernels_numba.first_pass``; it adds less than a half); with more, the Jacobian (P^2
+sums over the modes) is made when first needed, by BLAS."""
 
 SAME_POSITION_ULPS = 4
 """With ``affine``: end positions within this many units in the last place (of max(|x|, 1 m))
@@ -193,17 +195,27 @@ class TrackOutputs:
         rail_z: (n_contacts,) rail deflection under each contact, m (irregularity excluded).
         rail_vz: (n_contacts,) its total time derivative following the contact, m/s.
         probes: name -> dict with 'z' (m), 'v' (m/s), 'a' (m/s^2) arrays for the probe points;
-            computed on first access if the outputs were made with ``probe_source`` (the same
-            numbers as if computed at once: the state they come from is read-only).
+            computed on first access if the outputs were made with ``probe_source`` or
+            ``probe_stack`` (the same numbers as if computed at once: the state they come
+            from is read-only).
+
+    ``probe_stack``: a function giving the probe outputs of all points stacked, (z, v, a)
+    (k,) each, cut into the groups of ``probes`` by ``probe_slices`` (name -> slice).
     """
 
     def __init__(self, rail_z: np.ndarray, rail_vz: np.ndarray, probes: dict | None = None,
                  probe_source: Callable[[], dict] | None = None,
-                 jacobian: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None) -> None:
+                 jacobian: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None,
+                 probe_stack: Callable[[], tuple[np.ndarray, ...]] | None = None,
+                 probe_slices: dict[str, slice] | None = None) -> None:
         self.rail_z = rail_z
         self.rail_vz = rail_vz
-        self._probes = probes if probes is not None or probe_source is not None else {}
+        lazy = probe_source is not None or probe_stack is not None
+        self._probes = probes if probes is not None or lazy else {}
         self._probe_source = probe_source
+        self._stack_source = probe_stack
+        self._stack: tuple[np.ndarray, ...] | None = None
+        self._slices = probe_slices
         self.jacobian = jacobian
         """None, or a function giving the step's (d rail_z / d F, d rail_vz / d F) (the
         stepper's affine form of the step, ``MovingLoadTrack(affine=True)``; the same matrices
@@ -212,15 +224,35 @@ class TrackOutputs:
     @property
     def probes(self) -> dict:
         if self._probes is None:
-            assert self._probe_source is not None
-            self._probes = self._probe_source()
-            self._probe_source = None
+            if self._probe_source is not None:
+                self._probes = self._probe_source()
+                self._probe_source = None
+            else:
+                z, v, a = self._stacked()
+                assert self._slices is not None
+                self._probes = {name: {"z": z[cut], "v": v[cut], "a": a[cut]}
+                                for name, cut in self._slices.items()}
         return self._probes
+
+    def _stacked(self) -> tuple[np.ndarray, ...]:
+        if self._stack is None:
+            assert self._stack_source is not None
+            self._stack = self._stack_source()
+            self._stack_source = None
+        return self._stack
+
+    def probe_stack(self) -> tuple[np.ndarray, ...] | None:
+        """(z, v, a) of all probe points stacked (computed on the first call), if the outputs
+        were made with ``probe_stack`` and the ``probes`` dict was not made yet (a stepper
+        may change its entries: then None, read ``probes``)."""
+        if self._probes is not None or (self._stack is None and self._stack_source is None):
+            return None
+        return self._stacked()
 
     @property
     def probes_computed(self) -> bool:
         """Whether the probe outputs have been computed (read, or made eagerly)."""
-        return self._probes is not None
+        return self._probes is not None or self._stack is not None
 
 
 class _PendingTrackState(TrackState):
@@ -268,18 +300,20 @@ class _StepPlan:
     the first pass (end forces ``force``) and the step's Jacobian; for other end forces F the
     outputs are (rail_z, rail_vz) + J (F - force), exact to round-off.
 
-    ``response``: (2P,) rail_z and rail_vz of the first pass; ``start_force``, ``back``: the
-    start forces and the slope of the forces over the step before, (F(t) - F(t - hp)) / hp,
+    ``response``: (2P,) rail_z and rail_vz of the first pass (made from them if None);
+    ``stacked``: the Jacobian as one (2P, P) matrix if the first pass computed it, else made
+    by ``make_jacobian`` when first needed; ``start_force``, ``back``: the start forces and
+    the slope of the forces over the step before, (F(t) - F(t - hp)) / hp (None if hp = 0),
     as Python floats (the end force rate of another pass from the same expressions as
     ``MovingLoadTrack.step``'s, on floats: the same numbers)."""
 
-    __slots__ = ("state", "geo", "h", "hp", "speed", "x", "force", "response", "start_force",
-                 "back", "_jacobian", "_stacked", "_make_jacobian")
+    __slots__ = ("state", "geo", "h", "hp", "speed", "x", "tolerance", "force", "response",
+                 "start_force", "back", "_jacobian", "_stacked", "_make_jacobian")
 
     def __init__(self, state: TrackState, geo: ContactGeometry, h: float, hp: float,
                  speed: np.ndarray, force: np.ndarray, rail_z: np.ndarray,
-                 rail_vz: np.ndarray,
-                 jacobian: tuple[np.ndarray, np.ndarray] | None,
+                 rail_vz: np.ndarray, response: np.ndarray | None, stacked: np.ndarray | None,
+                 start_force: list[float], back: list[float] | None,
                  make_jacobian: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:
         self.state = state
         self.geo = geo
@@ -287,12 +321,17 @@ class _StepPlan:
         self.hp = hp
         self.speed = speed
         self.x = geo.x.tolist()
+        # how far another pass's end positions may lie from these and still be this step
+        self.tolerance = [SAME_POSITION_ULPS * _ULP * max(abs(b), 1.0) for b in self.x]
         self.force = force
-        self.response = _frozen(np.concatenate((rail_z, rail_vz)))
-        self.start_force = state.force.tolist()
-        self.back = ((state.force - state.previous_force) / hp).tolist() if hp > 0 else None
-        self._jacobian = jacobian
-        self._stacked = None if jacobian is None else _frozen(np.vstack(jacobian))
+        if response is None:
+            response = np.concatenate((_frozen(rail_z), _frozen(rail_vz)))
+        self.response = _frozen(response)
+        self.start_force = start_force
+        self.back = back
+        p = force.size
+        self._stacked = stacked
+        self._jacobian = None if stacked is None else (stacked[:p], stacked[p:])
         self._make_jacobian = make_jacobian
 
     def jacobian(self) -> tuple[np.ndarray, np.ndarray]:
@@ -369,7 +408,7 @@ class MovingLoadTrack:
         if compiled and kernel is None:
             raise ValueError("compiled = True: numba is not available (or RAILCOSIM_NUMBA=0)")
         self._modal_step = kernel or modal_step_numpy
-        self._modal_step_jacobian = compiled_modal_step_jacobian() if kernel else None
+        self._first_pass = compiled_first_pass() if kernel else None
         self._contact_geometry = compiled_contact_geometry() if kernel else None
         self._modal_state = (compiled_modal_state() if kernel else None) or _modal_state_numpy
         self.compiled = kernel is not None
@@ -424,10 +463,17 @@ class MovingLoadTrack:
             r = _frozen(np.zeros((1, m), dtype=complex))
             self._modal_step(z, z, z, z, z, z, z, r, r, self.rail.weight,
                              self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4)
-            assert self._modal_step_jacobian is not None
-            self._modal_step_jacobian(z, z, z, z, z, z, z, r, r, self.rail.weight,
-                                      self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4, z, z)
-            self._compiled_geometry(model.rail_x[:1].copy())
+            geo = self._compiled_geometry(model.rail_x[:1].copy())
+            assert self._first_pass is not None
+            self._first_pass(z, z, z, z, z, z, z, r, r, self.rail.weight,
+                             self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4, z, z, geo.flex,
+                             geo.flex_da, geo.flex_db, np.zeros(1), np.zeros(1), 2)
+
+    @property
+    def probe_slices(self) -> dict[str, slice]:
+        """Probe group -> its points in the stacked probe outputs
+        (``TrackOutputs.probe_stack``)."""
+        return dict(self._probe_slices)
 
     # --- modal load and observation -------------------------------------------------------
     def locate(self, x: np.ndarray) -> RailLocation:
@@ -532,32 +578,36 @@ class MovingLoadTrack:
         rail_z = modal_z + geo.flex @ state.force
         rail_vz = (modal_vz + geo.flex @ state.force_rate
                    + flex_rate @ state.force + state.speed * modal_dz)
+        qdot.setflags(write=False)
+        return self._outputs_of(state, geo, rail_z, rail_vz, lambda: qdot)
+
+    def _outputs_of(self, state: TrackState, geo: ContactGeometry, rail_z: np.ndarray,
+                    rail_vz: np.ndarray, modal_rate: Callable[[], np.ndarray]) -> TrackOutputs:
+        """The outputs with the rail values given and the probes of ``state`` (when read if
+        ``reuse``); ``modal_rate()`` gives dq/dt."""
         if not self._probe_slices:
             return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz)
-        qdot.setflags(write=False)
-        probes = self._probe_source(state, geo, lambda: qdot)
-        if self.reuse:
-            return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_source=probes)
-        return TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probes=probes())
+        out = TrackOutputs(rail_z=rail_z, rail_vz=rail_vz,
+                           probe_stack=self._probe_source(state, geo, modal_rate),
+                           probe_slices=self._probe_slices)
+        if not self.reuse:
+            out.probes  # noqa: B018 - computed at once: the previous path
+        return out
 
     def _probe_source(self, state: TrackState, geo: ContactGeometry,
                       modal_rate: Callable[[], np.ndarray]
-                      ) -> Callable[[], dict[str, dict[str, np.ndarray]]]:
-        """The function computing the probe outputs of ``state`` at contacts ``geo``;
-        ``modal_rate()`` gives dq/dt."""
-        lam = self.model.eigenvalues
+                      ) -> Callable[[], tuple[np.ndarray, ...]]:
+        """The function computing the probe outputs of ``state`` at contacts ``geo``, all
+        points stacked, (z, v, a) (:func:`.kernels.probe_outputs_numpy`); ``modal_rate()``
+        gives dq/dt."""
+        lam, prows = self.model.eigenvalues, self._probe_rows
 
-        def probes() -> dict[str, dict[str, np.ndarray]]:
+        def probes() -> tuple[np.ndarray, ...]:
             # residual part of a probe velocity: G dF/dt + (dG/dt following the contacts) F
             qdot = modal_rate()
-            qddot = lam * qdot + state.modal_load_rate
-            prows = self._probe_rows
-            z = (prows @ state.q).real + geo.probe_resid @ state.force
-            v = ((prows @ qdot).real + geo.probe_resid @ state.force_rate
-                 + geo.probe_resid_dx @ (state.speed * state.force))
-            a = (prows @ qddot).real
-            return {name: {"z": z[cut], "v": v[cut], "a": a[cut]}
-                    for name, cut in self._probe_slices.items()}
+            return probe_outputs_numpy(prows, state.q, qdot, state.modal_load_rate, lam,
+                                       geo.probe_resid, geo.probe_resid_dx, state.force,
+                                       state.force_rate, state.speed)
 
         return probes
 
@@ -629,8 +679,8 @@ class MovingLoadTrack:
         for plan in reversed(self._plans):
             if plan.state is not state or plan.h != h or len(plan.x) != len(x):
                 continue
-            for a, b in zip(x, plan.x, strict=True):
-                if abs(a - b) > SAME_POSITION_ULPS * _ULP * max(abs(b), 1.0):
+            for a, b, tolerance in zip(x, plan.x, plan.tolerance, strict=True):
+                if abs(a - b) > tolerance:
                     break
             else:
                 return plan
@@ -650,7 +700,7 @@ class MovingLoadTrack:
         x_end = np.asarray(x_end, dtype=float)
         force_end = np.asarray(force_end, dtype=float)
         forces = force_end.tolist()
-        if not all(math.isfinite(f) for f in forces):
+        if not all(map(math.isfinite, forces)):
             raise ValueError(f"contact forces must be finite, got {forces}")
         h = float(h)
         affine = self.affine and self.reuse
@@ -662,24 +712,11 @@ class MovingLoadTrack:
         geo = self.geometry(x_end)
         E, c0, c1, c2 = self._coefficients(h)
         hp = float(state.previous_step)
-        # the modal load quadratic through (t0 - hp, t0, t0 + h) (linear if hp = 0) and the
-        # exact update of q for it, per mode (kernels.modal_step_numpy)
-        args = (E, c0, c1, c2, state.q, state.modal_load, state.previous_load, geo.rows,
-                geo.rows_dx, self.rail.weight, self.rail.eigenvalues, force_end, h, hp)
-        fused = (affine and self._modal_step_jacobian is not None
-                 and force_end.size <= _FUSED_JACOBIAN_CONTACTS)
-        modal_jacobian = None
-        if fused:
-            assert self._modal_step_jacobian is not None
-            q, g_end, load_rate, qdot, *sums, d_zm, d_vzm, d_dzm = self._modal_step_jacobian(
-                *args, *self.gains(h, hp))
-            modal_jacobian = (d_zm, d_vzm, d_dzm)
-        else:
-            q, g_end, load_rate, qdot, *sums = self._modal_step(*args)
         # the end force rate, slope + curvature h, and the speeds on floats (the same
         # operations as on arrays, element by element: the same bits; issue 15)
         start = state.force.tolist()
         slopes = [(f - f0) / h for f, f0 in zip(forces, start, strict=True)]
+        back = None
         if hp > 0:
             hh = h + hp
             back = [(f0 - fb) / hp for f0, fb in zip(start, state.previous_force.tolist(),
@@ -689,23 +726,47 @@ class MovingLoadTrack:
             rates = [s + 0.0 for s in slopes]  # + zero curvature (-0.0 becomes +0.0)
         speeds = [(xe - x0) / h for xe, x0 in zip(x_end.ravel().tolist(), state.x.tolist(),
                                                   strict=True)]
-        new = TrackState(q=q, x=geo.x, force=np.array(forces), modal_load=g_end,
-                         force_rate=np.array(rates), speed=np.array(speeds),
-                         modal_load_rate=load_rate,
+        force, force_rate, speed = np.array(forces), np.array(rates), np.array(speeds)
+        # the modal load quadratic through (t0 - hp, t0, t0 + h) (linear if hp = 0) and the
+        # exact update of q for it, per mode (kernels.modal_step_numpy)
+        args = (E, c0, c1, c2, state.q, state.modal_load, state.previous_load, geo.rows,
+                geo.rows_dx, self.rail.weight, self.rail.eigenvalues, force, h, hp)
+        response: np.ndarray | None = None
+        stacked: np.ndarray | None = None
+        if self._first_pass is not None:
+            # one call: the step, its rail outputs and (with the affine form, for a few
+            # contacts) its Jacobian (kernels_numba.first_pass)
+            fused = affine and force.size <= _FUSED_JACOBIAN_CONTACTS
+            q, g_end, load_rate, qdot, response, stacked = self._first_pass(
+                *args, *self.gains(h, hp), geo.flex, geo.flex_da, geo.flex_db, speed,
+                force_rate, 2 if fused else 1)
+            stacked = stacked if fused else None
+            modal = None
+        else:
+            q, g_end, load_rate, qdot, *sums = self._modal_step(*args)
+            modal = (qdot, *sums)
+        new = TrackState(q=q, x=geo.x, force=force, modal_load=g_end,
+                         force_rate=force_rate, speed=speed, modal_load_rate=load_rate,
                          previous_load=_shared(state.modal_load),
-                         previous_force=_shared(state.force), previous_step=float(h),
+                         previous_force=_shared(state.force), previous_step=h,
                          support_force=_EMPTY, support_force_rate=_EMPTY,
                          previous_support_force=_EMPTY)
         # read-only like TrackState.freeze(): the others are shared read-only arrays already
-        for array in (q, g_end, load_rate, new.force, new.force_rate, new.speed):
+        for array in (q, g_end, load_rate, force, force_rate, speed):
             array.setflags(write=False)
-        out = self._outputs(new, geo, (qdot, *sums))
+        if modal is None:
+            assert response is not None
+            p = force.size
+            qdot.setflags(write=False)
+            response.setflags(write=False)
+            if stacked is not None:
+                stacked.setflags(write=False)
+            out = self._outputs_of(new, geo, response[:p], response[p:], lambda: qdot)
+        else:
+            out = self._outputs(new, geo, modal)
         if affine:
-            speed = new.speed
-            jacobian = (None if modal_jacobian is None
-                        else self._jacobian(geo, speed, h, hp, modal_jacobian))
-            plan = _StepPlan(state, geo, h, hp, speed, new.force, _frozen(out.rail_z),
-                             _frozen(out.rail_vz), jacobian,
+            plan = _StepPlan(state, geo, h, hp, speed, force, out.rail_z, out.rail_vz,
+                             response, stacked, start, back,
                              lambda: self._jacobian(geo, speed, h, hp))
             if len(self._plans) >= _PLAN_CACHE_SIZE:
                 del self._plans[0]
@@ -743,8 +804,6 @@ class MovingLoadTrack:
             previous_load=_shared(state.modal_load), previous_force=_shared(state.force),
             previous_step=h, support_force=_EMPTY, support_force_rate=_EMPTY,
             previous_support_force=_EMPTY)
-        probes = (self._probe_source(new, geo, lambda: new.modal()[3])
-                  if self._probe_slices else None)
-        out = TrackOutputs(rail_z=rail_z, rail_vz=rail_vz, probe_source=probes,
-                           jacobian=plan.jacobian)
+        out = self._outputs_of(new, geo, rail_z, rail_vz, lambda: new.modal()[3])
+        out.jacobian = plan.jacobian
         return new, out

@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from railcosim_fmus.fmi_adapter import spec as _adapter_spec
 from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
 from scipy import interpolate
 
@@ -173,40 +174,81 @@ def default_values() -> dict[str, Any]:
 
 
 class _Outputs:
-    """Outputs at the FMU's current time (arrays per contact; probes name -> z, v, a).
+    """Outputs at the FMU's current time (per contact; probes name -> z, v, a).
 
-    Never changed after it is made (read-only arrays), so FMU snapshots share it; the probe
-    values are computed when first read if made with ``probe_source``."""
+    Never changed after it is made (read-only arrays, made when first read from the rail
+    deflection's arrays and the irregularity's floats), so FMU snapshots share it; the probe
+    values are computed when first read if made with ``probe_source`` (a function giving
+    them as one list, :meth:`_Probes.flat`)."""
 
     def __init__(self, deflection: np.ndarray, deflection_rate: np.ndarray,
-                 irregularity: np.ndarray, irregularity_rate: np.ndarray,
-                 probes: dict[str, tuple[float, float, float]] | None = None,
-                 probe_source: Callable[[], dict[str, tuple[float, float, float]]] | None = None
-                 ) -> None:
+                 irregularity: list[float], irregularity_rate: list[float],
+                 probes: list[float] | None = None,
+                 probe_source: Callable[[], list[float]] | None = None) -> None:
         self.deflection = deflection
         self.deflection_rate = deflection_rate
-        self.irregularity = irregularity
-        self.irregularity_rate = irregularity_rate
-        self.rail_z = deflection + irregularity
-        self.rail_vz = deflection_rate + irregularity_rate
-        for array in (deflection, deflection_rate, irregularity, irregularity_rate,
-                      self.rail_z, self.rail_vz):
-            array.flags.writeable = False
-        self._probes = probes
+        deflection.setflags(write=False)
+        deflection_rate.setflags(write=False)
+        self._irregularity = irregularity
+        self._irregularity_rate = irregularity_rate
+        self._arrays: dict[str, np.ndarray] = {}
+        self._probe_list = probes
         self._probe_source = probe_source
+        self._contact_list: list[float] | None = None
+
+    def _array(self, name: str, values: Callable[[], list[float]]) -> np.ndarray:
+        array = self._arrays.get(name)
+        if array is None:
+            array = self._arrays[name] = np.array(values(), dtype=float)
+            array.setflags(write=False)
+        return array
+
+    @property
+    def irregularity(self) -> np.ndarray:
+        return self._array("irregularity", lambda: self._irregularity)
+
+    @property
+    def irregularity_rate(self) -> np.ndarray:
+        return self._array("irregularity_rate", lambda: self._irregularity_rate)
+
+    @property
+    def rail_z(self) -> np.ndarray:
+        """Deflection + irregularity (the sums of :meth:`contact_values`)."""
+        return self._array("rail_z", lambda: self.contact_values()[0::4])
+
+    @property
+    def rail_vz(self) -> np.ndarray:
+        return self._array("rail_vz", lambda: self.contact_values()[1::4])
+
+    def probe_values(self) -> list[float]:
+        """The probe outputs as floats, group by group in ``_PROBE_GROUPS`` order, (z, vz, az)
+        each (computed on the first call; empty if there are none)."""
+        if self._probe_list is None:
+            self._probe_list = self._probe_source() if self._probe_source is not None else []
+            self._probe_source = None
+        return self._probe_list
 
     @property
     def probes(self) -> dict[str, tuple[float, float, float]]:
-        if self._probes is None:
-            self._probes = self._probe_source() if self._probe_source is not None else {}
-            self._probe_source = None
-        return self._probes
+        """Probe name -> (z m, vz m/s, az m/s2)."""
+        values = self.probe_values()
+        return {group: (values[3 * g], values[3 * g + 1], values[3 * g + 2])
+                for g, group in enumerate(_PROBE_GROUPS[:len(values) // 3])}
+
+    def contact_values(self) -> list[float]:
+        """Per contact i: rail_z, rail_vz, rail_deflection, irregularity, as floats (contact
+        by contact; made once)."""
+        if self._contact_list is None:
+            self._contact_list = [value for d, dr, z, zr in zip(
+                self.deflection.tolist(), self.deflection_rate.tolist(), self._irregularity,
+                self._irregularity_rate, strict=True) for value in (d + z, dr + zr, d, z)]
+        return self._contact_list
 
     def copy(self) -> _Outputs:
         """An independent copy (new arrays; the probes computed)."""
         return _Outputs(self.deflection.copy(), self.deflection_rate.copy(),
-                        self.irregularity.copy(), self.irregularity_rate.copy(),
-                        dict(self.probes))
+                        list(self._irregularity), list(self._irregularity_rate),
+                        list(self.probe_values()))
 
 
 @dataclass
@@ -226,8 +268,9 @@ class _Runtime:
     """Outputs at ``time`` after initialisation (before it they are computed on demand)."""
 
     def copy(self, share: bool = True) -> _Runtime:
-        """Independent copy for a snapshot. The inputs and the parameter values are copied
-        (they are changed in place by the setters); the state and the outputs are read-only
+        """Independent copy for a snapshot. The inputs and, before the end of initialisation,
+        the parameter values are copied (they are changed in place by the setters; parameters
+        are fixed afterwards, so shared); the state and the outputs are read-only
         (``TrackState.freeze``, ``_Outputs``), so ``share`` keeps the same objects, which is
         safe however often a snapshot is restored; ``share=False`` copies them too (the
         previous behaviour)."""
@@ -235,7 +278,10 @@ class _Runtime:
         if not share:
             state = None if state is None else state.copy().freeze()
             outputs = None if outputs is None else outputs.copy()
-        return _Runtime(values=dict(self.values), x=self.x.copy(), force=self.force.copy(),
+        # the parameter values cannot change after initialisation (set_parameter refuses):
+        # then shared, else copied
+        values = self.values if self.initialised and share else dict(self.values)
+        return _Runtime(values=values, x=self.x.copy(), force=self.force.copy(),
                         start_time=self.start_time, time=self.time,
                         initialised=self.initialised, state=state, outputs=outputs)
 
@@ -253,6 +299,8 @@ class _Probes:
             if not (math.isfinite(x) and 0.0 <= x <= length):
                 raise ParameterError(f"{name} = {x!r} m: must lie on the track [0, {length:g}] m")
         self.sleeper_index = k - 1
+        self._picks: tuple[int, ...] | None = None
+        self._soil: slice | None = None
         self.rail_x = np.array([params.sleeper_position(k), values["probe_rail_x"]])
         self.soil_nodes: np.ndarray | None = None
         self.soil_weights = np.zeros(2)
@@ -269,6 +317,38 @@ class _Probes:
         if self.soil_nodes is not None:
             probes["soil_surface"] = self.soil_nodes
         return probes
+
+    def bind(self, slices: Mapping[str, slice] | None) -> None:
+        """Where the probe points lie in the stepper's stacked probe outputs
+        (``MovingLoadTrack.probe_slices``; None for a stepper without them)."""
+        self._picks, self._soil = None, None
+        if slices is None:
+            return
+        rail = slices["rail"].start
+        self._picks = (rail, slices["sleeper"].start, slices["ballast_bottom"].start, rail + 1)
+        if self.soil_nodes is not None:
+            self._soil = slices["soil_surface"]
+
+    def flat(self, out: TrackOutputs) -> list[float]:
+        """The probe values as one list, group by group in ``_PROBE_GROUPS`` order, (z m,
+        vz m/s, az m/s2) each: the numbers of :meth:`values` (from the stacked probe outputs
+        when the stepper has them: the same elements and the same soil sums)."""
+        stack = out.probe_stack() if self._picks is not None else None
+        if stack is None:
+            values = self.values(out)
+            return [value for group in _PROBE_GROUPS for value in values[group]]
+        z, v, a = stack
+        zl, vl, al = z.tolist(), v.tolist(), a.tolist()
+        result: list[float] = []
+        assert self._picks is not None
+        for i in self._picks:
+            result += (zl[i], vl[i], al[i])
+        if self._soil is not None:
+            w, cut = self.soil_weights, self._soil
+            result += (float(w @ z[cut]), float(w @ v[cut]), float(w @ a[cut]))
+        else:
+            result += (0.0, 0.0, 0.0)
+        return result
 
     def values(self, out: TrackOutputs) -> dict[str, tuple[float, float, float]]:
         """Probe name -> (z m, vz m/s, az m/s2)."""
@@ -295,7 +375,7 @@ class _RailSurface:
     def __init__(self, values: Mapping[str, Any], default_profile: Path | None,
                  reuse: bool = True) -> None:
         self.reuse = reuse
-        self._values: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
+        self._values: dict[bytes, tuple[list[float], list[float]]] = {}
         source = str(values["irregularity"]).strip()
         self.offset = float(values["irregularity_offset"])
         self.scale = float(values["irregularity_scale"])
@@ -321,6 +401,13 @@ class _RailSurface:
         if type(self.profile) is SmoothProfile:
             self._pieces = _SplinePieces(self.profile)
 
+    def covers(self, x: list[float]) -> bool:
+        """Whether every position lies on the profile (the test of :meth:`check`)."""
+        if self.profile is None:
+            return True
+        start, end, offset = self.profile.start, self.profile.end, self.offset
+        return all(start <= xi + offset <= end for xi in x)
+
     def check(self, x: np.ndarray | list[float]) -> str | None:
         """None, or why a contact position lies outside the profile."""
         if self.profile is None:
@@ -333,32 +420,31 @@ class _RailSurface:
                         f"[{self.profile.start!r}, {self.profile.end!r}] m")
         return None
 
-    def evaluate(self, x: np.ndarray, speed: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(irregularity m, its rate v dz/dx m/s) under contacts at x moving at ``speed``.
+    def evaluate(self, x: np.ndarray, speed: np.ndarray) -> tuple[list[float], list[float]]:
+        """(irregularity m, its rate v dz/dx m/s) under contacts at x moving at ``speed``, as
+        floats (the numbers of the arrays scale z(x + offset) and their slope times speed).
 
         The profile's value and slope at the last few exact positions are kept (a master's
         passes over one step ask for the same positions); ``reuse = False`` recomputes."""
         if self.profile is None:
-            return np.zeros_like(x), np.zeros_like(x)
+            zeros = [0.0] * x.size
+            return zeros, zeros
         key = x.tobytes()
         found = self._values.get(key) if self.reuse else None
         if found is None:
             if self._pieces is not None and self.reuse and x.size <= _FEW_POINTS:
                 # the profile's value and slope on floats (the positions were checked)
                 values, slopes = self._pieces.evaluate([xi + self.offset for xi in x.tolist()])
-                found = (np.array([self.scale * z for z in values]),
-                         np.array([self.scale * z for z in slopes]))
+                found = ([self.scale * z for z in values], [self.scale * z for z in slopes])
             else:
                 d = x + self.offset
-                found = (self.scale * self.profile.irregularity(d),
-                         self.scale * self.profile.slope(d))
-            for array in found:
-                array.flags.writeable = False
+                found = ((self.scale * self.profile.irregularity(d)).tolist(),
+                         (self.scale * self.profile.slope(d)).tolist())
             if self.reuse:
                 if len(self._values) >= 8:
                     self._values.pop(next(iter(self._values)))
                 self._values[key] = found
-        return found[0], found[1] * speed
+        return found[0], [slope * v for slope, v in zip(found[1], speed.tolist(), strict=True)]
 
 
 _FEW_POINTS = 8
@@ -410,6 +496,8 @@ class _Setup:
         self.prepared = prepared
         self.probes = _Probes(params, prepared.soil_surface_x, values)
         self.track = prepared.stepper(self.probes.request(), params, reuse)
+        self.probes.bind(self.track.probe_slices if isinstance(self.track, MovingLoadTrack)
+                         else None)
         if reuse and isinstance(self.track, MovingLoadTrack):
             # a master's repeated passes over a step from its affine form (dynamics.py)
             self.track.affine = True
@@ -422,6 +510,26 @@ class _Setup:
         if self._compliance is None:
             self._compliance = self.prepared.compliance(self.track)
         return self._compliance
+
+
+_spec_grouped: Callable[[Callable[[], list[float]], int], Callable[[], float]] | None = \
+    getattr(_adapter_spec, "grouped", None)
+"""The FMI adapter's maker of grouped getters (issue 15), if this adapter has one."""
+
+
+def _grouped(source: Callable[[], list[float]], index: int) -> Callable[[], float]:
+    """The getter ``source()[index]``, carrying ``group_source`` and ``group_index`` (the
+    grouped getters of the FMI adapter glue: it calls ``source`` once per fmi2GetReal and
+    indexes it; ``fmi_adapter.spec.grouped`` where available)."""
+    if _spec_grouped is not None:
+        return _spec_grouped(source, index)
+
+    def get() -> float:
+        return source()[index]
+
+    get.group_source = source  # type: ignore[attr-defined]
+    get.group_index = index  # type: ignore[attr-defined]
+    return get
 
 
 def _kept(array: np.ndarray) -> np.ndarray:
@@ -478,7 +586,7 @@ class TrackFmuCore:
         self._step_jacobian: tuple[Any, np.ndarray, np.ndarray] | None = None
         # the step compliance as Python floats for the jacobian.* getters, with the step and
         # the kept Jacobian it belongs to (n^2 getters per matrix read it: 512 at 16 contacts)
-        self._compliance_floats: tuple[Any, Any, tuple[list, list]] | None = None
+        self._compliance_floats: tuple[Any, Any, list[float]] | None = None
         self._last_jacobian: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
         """The stepper's own Jacobian of the last step, if it has one (affine form)."""
 
@@ -590,11 +698,11 @@ class TrackFmuCore:
         irregularity, rate = setup.surface.evaluate(state.x, state.speed)
         if self._reuse:  # probes when first read (a master reads them once per step)
             return _Outputs(out.rail_z, out.rail_vz, irregularity, rate,
-                            probe_source=lambda: setup.probes.values(out))
+                            probe_source=lambda: setup.probes.flat(out))
         return _Outputs(deflection=np.array(out.rail_z, copy=True),
                         deflection_rate=np.array(out.rail_vz, copy=True),
                         irregularity=irregularity, irregularity_rate=rate,
-                        probes=setup.probes.values(out))
+                        probes=setup.probes.flat(out))
 
     def _static_state(self, setup: _Setup) -> TrackState:
         run = self._run
@@ -663,25 +771,29 @@ class TrackFmuCore:
                     f"{run.time!r} s (restore a state or step from the FMU's time)")
         if not (math.isfinite(step_size) and step_size > 0.0):
             return f"step size {step_size!r} s: must be a finite positive number"
-        def where() -> str:
-            return f"step from t = {current_time!r} s over {step_size!r} s not completed"
-
         xs, forces = run.x.tolist(), run.force.tolist()
-        for i in range(self._n):
-            if not math.isfinite(xs[i]):
-                return f"{where()}: contact[{i + 1}].x = {xs[i]!r} m is not finite"
-            if not math.isfinite(forces[i]):
-                return f"{where()}: contact[{i + 1}].force = {forces[i]!r} N is not finite"
         setup = self.setup()
-        reason = _off_track(xs, setup.params.track_length) or setup.surface.check(xs)
-        if reason is not None:
-            return f"{where()}: {reason}"
+        length = setup.params.track_length
+        # one check of every input (a NaN or infinite x fails the range test too); the
+        # reason, if any, from the checks one by one
+        if not (all(0.0 <= x <= length for x in xs) and all(map(math.isfinite, forces))
+                and setup.surface.covers(xs)):
+            where = f"step from t = {current_time!r} s over {step_size!r} s not completed"
+            for i in range(self._n):
+                if not math.isfinite(xs[i]):
+                    return f"{where}: contact[{i + 1}].x = {xs[i]!r} m is not finite"
+                if not math.isfinite(forces[i]):
+                    return f"{where}: contact[{i + 1}].force = {forces[i]!r} N is not finite"
+            reason = _off_track(xs, length) or setup.surface.check(xs)
+            assert reason is not None
+            return f"{where}: {reason}"
         assert run.state is not None
         try:
             state, out = setup.track.step(run.state, run.x, run.force, step_size)
             outputs = self._compose(setup, state, out)
         except ValueError as error:  # names the contact and its position
-            return f"{where()}: {error}"
+            return (f"step from t = {current_time!r} s over {step_size!r} s not completed: "
+                    f"{error}")
         # the step's positions and speeds are read-only in the state: shared, not copied
         self._last_step = (_kept(state.x), _kept(state.speed), float(step_size),
                            float(run.state.previous_step))
@@ -725,14 +837,21 @@ class TrackFmuCore:
         return self._step_jacobian[1], self._step_jacobian[2]
 
     def compliance_values(self) -> tuple[list[list[float]], list[list[float]]]:
-        """:meth:`step_compliance` as nested lists of floats, made once per step (the getters
-        of the ``jacobian.*`` outputs read them)."""
+        """:meth:`step_compliance` as nested lists of floats (from :meth:`compliance_list`)."""
+        flat, n = self.compliance_list(), self._n
+        return ([flat[i * n:(i + 1) * n] for i in range(n)],
+                [flat[(n + i) * n:(n + i + 1) * n] for i in range(n)])
+
+    def compliance_list(self) -> list[float]:
+        """:meth:`step_compliance` as one list of floats, d rail_z / d force then
+        d rail_vz / d force, row by row; made once per step (the ``jacobian.*`` getters'
+        group source: 2 n^2 values, 512 at 16 contacts)."""
         cached = self._compliance_floats
         if cached is not None and cached[0] is self._last_step and (
                 cached[1] is self._last_jacobian):
             return cached[2]
         d_z, d_vz = self.step_compliance()
-        values = (d_z.tolist(), d_vz.tolist())
+        values = d_z.ravel().tolist() + d_vz.ravel().tolist()
         self._compliance_floats = (self._last_step, self._last_jacobian, values)
         return values
 
@@ -794,19 +913,23 @@ class TrackFmuCore:
                 lambda value, i=i: self.set_input("force", i, value))
         per_contact = (
             ("rail_z", "m", "Rail surface z under wheel {k}: rail deflection plus irregularity "
-             "(Eq. 16), downward positive", lambda o: o.rail_z),
+             "(Eq. 16), downward positive"),
             ("rail_vz", "m/s", "Total time derivative of rail_z following wheel {k} at its "
-             "speed over the last step (Eqs. 17, 21)", lambda o: o.rail_vz),
+             "speed over the last step (Eqs. 17, 21)"),
             ("rail_deflection", "m", "Rail deflection under wheel {k} (irregularity excluded), "
-             "downward positive", lambda o: o.deflection),
+             "downward positive"),
             ("irregularity", "m", "Irregularity under wheel {k} (scaled profile), downward "
-             "positive", lambda o: o.irregularity),
-        )
+             "positive"),
+        )  # in the order of _Outputs.contact_values
+        def contact_source() -> list[float]:
+            return self.current_outputs().contact_values()
+
         for i in range(n):
-            for suffix, unit, text, pick in per_contact:
+            for k, (suffix, unit, text) in enumerate(per_contact):
                 add(VariableSpec(f"contact[{i + 1}].{suffix}", "output", "continuous", unit,
-                                 text.format(k=i + 1)),
-                    lambda pick=pick, i=i: float(pick(self.current_outputs())[i]), None)
+                                 text.format(k=i + 1)), _grouped(contact_source, 4 * i + k),
+                    None)
+        jacobian_source = self.compliance_list  # one object: the glue reads it once per call
         for which, (output, unit) in enumerate((("rail_z", "m/N"), ("rail_vz", "m/(s.N)"))):
             for i in range(n):
                 for j in range(n):
@@ -816,8 +939,7 @@ class TrackFmuCore:
                                      "over the last step (end-of-step forces, the state at "
                                      "its start and the positions fixed; compliance.py); 0 "
                                      "before the first step"),
-                        lambda which=which, i=i, j=j: self.compliance_values()[which][i][j],
-                        None)
+                        _grouped(jacobian_source, (which * n + i) * n + j), None)
         probe_text = {
             "rail_at_sleeper": "rail (deflection, no irregularity) above sleeper probe_sleeper",
             "sleeper": "sleeper probe_sleeper",
@@ -826,7 +948,10 @@ class TrackFmuCore:
             "rail": "rail (deflection, no irregularity) at probe_rail_x",
             "soil_surface": "subsoil surface at probe_soil_x; zero on a rigid base",
         }
-        for group in _PROBE_GROUPS:
+        def probe_source() -> list[float]:
+            return self.current_outputs().probe_values()
+
+        for g, group in enumerate(_PROBE_GROUPS):
             for j, (suffix, unit, kind) in enumerate((("z", "m", "displacement"),
                                                       ("vz", "m/s", "velocity"),
                                                       ("az", "m/s2", "acceleration"))):
@@ -835,5 +960,5 @@ class TrackFmuCore:
                 add(VariableSpec(f"probe.{group}.{suffix}", "output", "continuous", unit,
                                  f"Vertical {kind} of the {probe_text[group]}, downward "
                                  f"positive{note}"),
-                    lambda group=group, j=j: self.current_outputs().probes[group][j], None)
+                    _grouped(probe_source, 3 * g + j), None)
         return table

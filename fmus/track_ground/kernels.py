@@ -11,7 +11,9 @@ in another order, so it agrees with numpy to round-off (tested to 1e-12 relative
 :func:`modal_jacobian_numpy` gives the modal parts of the step compliance (the derivatives of
 the three contractions with respect to the end forces, :mod:`.compliance`); the compiled
 ``modal_step_jacobian`` computes them in the same loop as the step (for a few contacts they
-cost less than a third of it), so a first pass at new positions also has the step's Jacobian.
+cost less than a third of it), so a first pass at new positions also has the step's Jacobian;
+``first_pass`` adds the rail outputs and the step compliance assembled from them in the same
+call (the track's first pass at new positions in one kernel call, issue 15 session 8).
 """
 
 from __future__ import annotations
@@ -24,8 +26,9 @@ import numpy as np
 
 from ..common.jit import load_kernels
 
-__all__ = ["contact_load", "modal_step_numpy", "modal_jacobian_numpy", "compiled_modal_step",
-           "compiled_modal_step_jacobian", "compiled_modal_state", "compiled_contact_geometry"]
+__all__ = ["contact_load", "modal_step_numpy", "modal_jacobian_numpy", "probe_outputs_numpy",
+           "compiled_modal_step", "compiled_modal_step_jacobian", "compiled_modal_state",
+           "compiled_contact_geometry", "compiled_first_pass"]
 
 
 def contact_load(force: np.ndarray, rows: np.ndarray) -> np.ndarray:
@@ -78,6 +81,23 @@ def modal_jacobian_numpy(rows: np.ndarray, rows_dx: np.ndarray, wk: np.ndarray,
     (:meth:`.dynamics.MovingLoadTrack.gains`)."""
     return (((rows * wk) @ rows.T).real, ((rows * wk_rate) @ rows.T).real,
             ((rows_dx * wk) @ rows.T).real)
+
+
+def probe_outputs_numpy(prows: np.ndarray, q: np.ndarray, qdot: np.ndarray, rate: np.ndarray,
+                        lam: np.ndarray, resid: np.ndarray, resid_dx: np.ndarray,
+                        force: np.ndarray, force_rate: np.ndarray, speed: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The probe outputs (z m, v m/s, a m/s^2), (k,) each, of a state: the modal part from the
+    weighted probe rows ``prows`` (k, m) and q, dq/dt, dg/dt (``rate``), the residual part
+    from the residual flexibilities to the contacts ``resid`` (k, P) and their x-derivatives
+    ``resid_dx`` with the contact forces, force rates and speeds (P,) (its acceleration term,
+    which needs d2F/dt2, left out). numpy only: a compiled loop with the sums over the modes
+    in order was slower than BLAS here (42 against 31 us for 6 points and 2,116 modes)."""
+    qddot = lam * qdot + rate
+    z = (prows @ q).real + resid @ force
+    v = (prows @ qdot).real + resid @ force_rate + resid_dx @ (speed * force)
+    a = (prows @ qddot).real
+    return z, v, a
 
 
 def _forces(force: np.ndarray) -> np.ndarray:
@@ -151,3 +171,16 @@ def compiled_contact_geometry() -> Callable[..., tuple[np.ndarray, ...]] | None:
     ``MovingLoadTrack._geometry``'s numpy path to round-off; or None."""
     module = _compiled_module()
     return None if module is None else module.contact_geometry
+
+
+
+def compiled_first_pass() -> Callable[..., tuple[np.ndarray, ...]] | None:
+    """The numba kernel ``first_pass`` (``kernels_numba.py``): the step of
+    :func:`modal_step_numpy` with its Jacobian, the rail outputs and the step compliance in one
+    call, arguments (those of :func:`modal_step_numpy`, wk, wk_rate, flex, flex_da, flex_db,
+    speed, force_rate, parts: 2 with the Jacobian, 1 without), returning (q, g, dg/dt,
+    dq/dt, (rail_z, rail_vz) stacked (2P,), their (2P, P) Jacobian or zeros); or None.
+    ``force``, ``speed`` and ``force_rate`` must be writeable float arrays (one signature,
+    compiled at initialisation)."""
+    module = _compiled_module()
+    return None if module is None else module.first_pass
