@@ -18,6 +18,10 @@ revision against the vectorised path (the same values and log messages).
 
     python benchmarks/bench_master_pass.py [--repeats 5] [--stop 1.0] [--revision 3eb50f0]
 
+It then times the master alone on the pure-Python linear pair of the tests (Newton, an output
+at every 1 ms step, as the paper case); ``--master-only`` times only that (use ``--revision``
+to compare with another commit, e.g. the one before a change).
+
 ``--coupling`` instead compares coupling strategies on the CI railway case
 (``ci-stiff-irregular``, bench_coupling_newton.py's set-up and accuracy measures against the
 tight monolithic reference) and on a train (``--wheels``, bench_train_wheels.py's case):
@@ -113,6 +117,56 @@ def master_loop(revision: str, repeats: int, stop: float) -> None:
         for name in variants:
             print(f"  {name}: {best[name]:.3f} s, {best[name] / steps * 1e6:.0f} us per step, "
                   f"{best[name] / passes * 1e6:.0f} us per pass (whole run, best of {repeats})")
+
+
+def _linear_run(master_module, api, settings, connections, stop: float):
+    sys.path.insert(0, str(ROOT / "tests"))
+    from fmus_oscillator.linear_fakes import linear_pair
+
+    master = master_module.Master(
+        list(linear_pair()), connections, settings.StepControl(max_step=1e-3),
+        settings.CouplingSettings(acceleration="newton"), stop_time=stop,
+        output_interval=1e-3, records=[("a", "y1"), ("b", "u2")])
+    try:
+        return api.run_master(master).result()
+    finally:
+        master.close()
+
+
+def master_overhead(revision: str, repeats: int, stop: float) -> None:
+    """The master alone: the linear pair of tests/fmus_oscillator/linear_fakes.py (pure-Python
+    slaves that declare their step Jacobians: Newton, as the paper case), 1 ms steps with an
+    output at every step (as the paper case), old (`revision`) against new, interleaved."""
+    import numpy as np
+    from railcosim_orchestrator import api, connections, master, settings
+
+    with tempfile.TemporaryDirectory(prefix="bench_master_pass_") as temp:
+        _old_package(revision, Path(temp), "orchestrator", "railcosim_orchestrator_old")
+        old = {name: importlib.import_module(f"railcosim_orchestrator_old.{name}")
+               for name in ("api", "connections", "master", "settings", "teardown")}
+        atexit.unregister(old["teardown"].finalize_loaded_pythonfmu)
+        variants = {"old": (old["master"], old["api"], old["settings"], old["connections"]),
+                    "new": (master, api, settings, connections)}
+        best = {name: float("inf") for name in variants}
+        results = {}
+        for _ in range(repeats):
+            for name, (m, a, s, c) in variants.items():
+                loop = [c.Connection("a", "y1", "b", "y1"), c.Connection("a", "y2", "b", "y2"),
+                        c.Connection("b", "u1", "a", "u1"), c.Connection("b", "u2", "a", "u2")]
+                start = time.perf_counter()
+                results[name] = _linear_run(m, a, s, loop, stop)
+                best[name] = min(best[name], time.perf_counter() - start)
+        one, two = results["old"], results["new"]
+        if not (np.array_equal(one.values, two.values) and np.array_equal(one.time, two.time)
+                and all(np.array_equal(one.steps[k], two.steps[k], equal_nan=True)
+                        for k in one.steps)):
+            raise SystemExit("old and new results differ")
+        steps = len(two.time) - 1
+        passes = float(np.sum(two.steps["total_iterations"]))
+        print(f"linear pair (pure-Python slaves, Newton), {stop:g} s at 1 ms: {steps} steps, "
+              f"{passes / steps:.3f} passes per step; results bit-identical (old at {revision})")
+        for name in variants:
+            print(f"  {name}: {best[name] / steps * 1e6:.1f} us per step (best of {repeats})")
 
 
 def glue_calls(revision: str, repeats: int) -> None:
@@ -421,6 +475,8 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--stop", type=float, default=1.0, help="simulated seconds")
     parser.add_argument("--revision", default="3eb50f0", help="git revision of 'old'")
+    parser.add_argument("--master-only", action="store_true",
+                        help="only the master's own cost (the linear pair, old against new)")
     parser.add_argument("--coupling", action="store_true",
                         help="compare coupling strategies on the railway cases instead")
     parser.add_argument("--wheels", type=int, nargs="*", default=[16])
@@ -433,7 +489,11 @@ def main() -> None:
     if args.coupling:
         coupling_study(args.wheels, args.warm_up, args.steps, args.extra)
         return
+    if args.master_only:
+        master_overhead(args.revision, args.repeats, args.stop)
+        return
     master_loop(args.revision, args.repeats, args.stop)
+    master_overhead(args.revision, args.repeats, args.stop)
     glue_calls(args.revision, args.repeats)
     accelerator_updates(args.revision, args.repeats)
 

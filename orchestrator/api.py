@@ -21,7 +21,7 @@ from .connections import Connection, connect_by_name
 from .errors import CouplingError, SettingsError, StepSizeTooSmallError
 from .fmu import FmuSlave
 from .interrupts import RunInterrupted, stop_signals
-from .master import Master
+from .master import Master, exact
 from .recording import Recorder, Result
 from .schedule import error_warning
 from .settings import CouplingSettings, StepControl
@@ -68,13 +68,15 @@ def run_master(master: Master, until: float | None = None, recorder: Recorder | 
     if master.step_index == 0 and not recorder.result().time.size:
         recorder.record(float(master.time), np.concatenate([master.values,
                                                              master.read_records()]))
-    end = master.stop_time if until is None else until
-    total = float(end) - float(master.time)
-    with tqdm(total=total, delay=2.0, disable=not progress, unit="s",
+    # exact once (not at every advance); the loop compares the floats of the exact times
+    end = master.stop_time if until is None else exact(until)
+    now, end_time = float(master.time), float(end)
+    with tqdm(total=end_time - now, delay=2.0, disable=not progress, unit="s",
               bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s simulated [{elapsed}<{remaining}]"
               ) as bar:
-        while float(master.time) < float(end):
+        while now < end_time:
             stats = master.advance(end)
+            now = stats.time  # float(master.time)
             recorder.record_step(stats)
             if master.at_output_time():
                 recorder.record(stats.time, np.concatenate([master.values,

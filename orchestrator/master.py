@@ -162,6 +162,13 @@ class Master:
         (`settings.INPUT_MODES`, chosen by `slave.input_mode_for`).
     """
 
+    _merge_reads = True
+    """Read the step-Jacobian values in the same fmi2GetReal call as the outputs (False: in a
+    call of their own after it, as before; the tests compare the two)."""
+    _integer_clock = True
+    """Work out the steps of fixed step control in integer ticks (`_grid_step`; False: with
+    Fractions only, as before; the tests compare the two)."""
+
     def __init__(
         self,
         slaves: Sequence[Slave],
@@ -216,6 +223,16 @@ class Master:
         self._min_step = exact(step_control.smallest_step)
         self._shrink = exact(step_control.shrink_factor)
         self._growth = exact(step_control.growth_factor)
+        self._tick = self._tick_denominator(exact(step_control.first_step))
+        """The clock's tick is 1 / _tick s: `time` is kept as an integer count of ticks while
+        it lies on them (`_grid_step`)."""
+        self._start_ticks = self._on_grid(self.start_time)
+        self._stop_ticks = self._on_grid(self.stop_time)
+        self._interval_ticks = (None if self.output_interval is None else
+                                self._on_grid(self.output_interval))
+        # (a step size or an `until`, its ticks): worked out again when the object changes
+        self._step_memo: tuple[Fraction | None, int | None] = (None, None)
+        self._until_memo: tuple[Fraction | None, int | None] = (None, None)
         self._build_index(records)
         self._modes = [self.input_modes[slave.name] for slave in self.slaves]
         self._jacobian = InterfaceJacobian.build(
@@ -237,8 +254,11 @@ class Master:
         """How many times the FMUs' step Jacobians were read ('newton')."""
         self.accelerator = make_accelerator(acceleration, self.settings.initial_relaxation,
                                             self.settings.reuse_steps)
-        self.time = self.start_time
+        self._time: Fraction | None = self.start_time
+        self._ticks: int | None = self._start_ticks
         self.step_size = exact(step_control.first_step)
+        if self.step_size == self._max_step:
+            self.step_size = self._max_step  # the same object: `_accept` tells it by identity
         self.step_index = 0
         self._clean_steps = 0
         self._realign = False  # a grown step waits to end on its own grid (see _align)
@@ -253,6 +273,67 @@ class Master:
         self._error_log: list[tuple[int, float, np.ndarray]] = []
         self._pending_error: np.ndarray | None = None
         self.initialized = False
+
+    # -- exact time, in integer ticks where it can be -------------------------------------
+    def _tick_denominator(self, first_step: Fraction) -> int:
+        """The denominator of the clock's tick: a multiple of the denominators of the start,
+        stop and output times and the step sizes given, times the sixth power of (the shrink
+        factor's and 2): steps shortened by a few rejections, or halved by `_clip`, stay
+        whole numbers of ticks."""
+        denominator = 1
+        for value in (self.start_time, self.stop_time, self.output_interval, self._max_step,
+                      self._min_step, first_step):
+            if value is not None:
+                denominator = math.lcm(denominator, value.denominator)
+        return denominator * math.lcm(2, self._shrink.denominator) ** 6
+
+    def _on_grid(self, value: Fraction) -> int | None:
+        """`value` in ticks, or None if it is not a whole number of them."""
+        whole, rest = divmod(self._tick, value.denominator)
+        return None if rest else value.numerator * whole
+
+    @property
+    def time(self) -> Fraction:
+        """The current (communication) time, s, exact."""
+        if self._time is None:
+            assert self._ticks is not None  # one of the two is always known
+            self._time = Fraction(self._ticks, self._tick)
+        return self._time
+
+    @time.setter
+    def time(self, value: Fraction) -> None:
+        self._time = value = exact(value)
+        self._ticks = self._on_grid(value)
+
+    def _grid_step(self, until: Fraction) -> tuple[int, int] | None:
+        """(current time, next step) in ticks, as `advance` works them out with Fractions for
+        fixed step control (the stop at `until` or the next output time, `_clip`), or None
+        (a value off the ticks, a grown step that waits to realign, an `until` that
+        `advance` refuses): then the Fractions decide. Integer arithmetic on one tick gives
+        the same exact numbers (and float(n / d) of ints is correctly rounded, as float(Fraction)
+        is), several times faster."""
+        now = self._ticks
+        if now is None or self._realign:
+            return None
+        step = self.step_size
+        if step is not self._step_memo[0]:
+            self._step_memo = (step, self._on_grid(step))
+        if until is not self._until_memo[0]:
+            self._until_memo = (until, self._on_grid(until))
+        h = self._step_memo[1]
+        stop = self._until_memo[1]
+        if h is None or stop is None or not now < stop <= self._stop_ticks:  # type: ignore[operator]
+            return None
+        if self._interval_ticks is not None:
+            start, interval = self._start_ticks, self._interval_ticks
+            assert start is not None  # on the grid by construction
+            stop = min(stop, start + ((now - start) // interval + 1) * interval)
+        remaining = stop - now
+        if remaining <= h:
+            return now, remaining
+        if 4 * (remaining - h) < h:  # `_clip`: remaining - h < h / 4
+            return (now, remaining // 2) if remaining % 2 == 0 else None
+        return now, h
 
     # -- structure -----------------------------------------------------------------------
     def _build_index(self, records: Sequence[tuple[str, str]]) -> None:
@@ -311,12 +392,17 @@ class Master:
 
     def _pass_plan(self, j: int) -> tuple:
         """(slave, input vrs, their source indices, which read the iterate, 'guess' / 'fresh' /
-        'mixed', input mode, output vrs, their source indices, step-Jacobian vrs) of slave j."""
+        'mixed', input mode, output vrs, their source indices, step-Jacobian vrs, the output
+        and step-Jacobian vrs read together or None) of slave j."""
         vrs, idx, reads_guess = self._inputs[j]
         source = "guess" if reads_guess.all() else "fresh" if not reads_guess.any() else "mixed"
         out_vrs, ks = self._outputs[j]
+        jac_vrs = self._jacobian.value_refs(j)
+        # the first pass reads the step-Jacobian values in the same fmi2GetReal call as the
+        # outputs (one FMI call fewer per slave and step; values read after the same doStep)
+        merged = out_vrs + jac_vrs if out_vrs and jac_vrs and self._merge_reads else None
         return (self.slaves[j], vrs, idx, reads_guess, source, self._modes[j], out_vrs, ks,
-                self._jacobian.value_refs(j))
+                jac_vrs, merged)
 
     @property
     def interface_names(self) -> list[str]:
@@ -406,7 +492,8 @@ class Master:
         appended to it (None for a slave that declares none).
         """
         fresh = guess.copy()
-        for slave, vrs, idx, reads_guess, source, mode, out_vrs, ks, jac_vrs in self._passes:
+        for (slave, vrs, idx, reads_guess, source, mode, out_vrs, ks, jac_vrs,
+             merged) in self._passes:
             if vrs:
                 # np.where(reads_guess, guess[idx], fresh[idx]), without the where when every
                 # input reads the same array (the same values)
@@ -431,6 +518,12 @@ class Master:
                 return None, slave.name
             if vrs and mode == "step-mean":
                 slave.set_real(vrs, values.tolist())  # outputs at t + h see the inputs there
+            if jacobian is not None and merged is not None:
+                read = slave.get_real(merged)
+                count = len(out_vrs)
+                fresh[ks] = read[:count]
+                jacobian.append(read[count:])
+                continue
             if out_vrs:
                 fresh[ks] = slave.get_real(out_vrs)
             if jacobian is not None:
@@ -453,9 +546,9 @@ class Master:
         values = [v for _, v in self._history]
         return extrapolate(times, values, t_end, self.settings.extrapolation_order)
 
-    def _iterate(self, t: Fraction, h: Fraction, states: Sequence[Any],
+    def _iterate(self, tf: float, hf: float, end: float, states: Sequence[Any],
                  at_start: bool) -> _Attempt:
-        tf, hf, end = float(t), float(h), float(t + h)
+        """One attempt of the step from tf to end = tf + hf (floats of the exact times)."""
         guess = self._predict(end)
         tear = self._tear
         x = guess[tear]
@@ -564,28 +657,40 @@ class Master:
         if not self.initialized:
             self.initialize()
         until = self.stop_time if until is None else exact(until)
-        if until > self.stop_time or until <= self.time:
-            raise ValueError(f"cannot advance from t = {float(self.time)} s to {float(until)} s "
-                             f"(stop time {float(self.stop_time)} s)")
-        stop = self._next_stop(until)
-        t = self.time
         controlled = self.step_control.error_controlled
-        if controlled:
-            h = self._even(self.step_size, stop)
+        plan = None
+        if self._integer_clock and not controlled and self.settings.coupling != "explicit":
+            plan = self._grid_step(until)
+        ticks: int | None = None  # the end of the step in ticks (None: from the Fractions)
+        if plan is not None:
+            now, step = plan
+            h = self.step_size if step == self._step_memo[1] else Fraction(step, self._tick)
+            ticks = now + step
+            tf, hf, end = now / self._tick, step / self._tick, ticks / self._tick
         else:
-            h = self._align(self.step_size) if self._realign else self.step_size
-        if self.settings.coupling == "explicit":
-            return self._advance_explicit(t, self._clip(h, stop))
-        if not controlled:
-            h = self._clip(h, stop)
-        if self._previous_step is not None and h != self._previous_step:
+            if until > self.stop_time or until <= self.time:
+                raise ValueError(f"cannot advance from t = {float(self.time)} s to "
+                                 f"{float(until)} s (stop time {float(self.stop_time)} s)")
+            stop = self._next_stop(until)
+            t = self.time
+            if controlled:
+                h = self._even(self.step_size, stop)
+            else:
+                h = self._align(self.step_size) if self._realign else self.step_size
+            if self.settings.coupling == "explicit":
+                return self._advance_explicit(t, self._clip(h, stop))
+            if not controlled:
+                h = self._clip(h, stop)
+            tf, hf, end = float(t), float(h), float(t + h)
+        previous = self._previous_step
+        if previous is not None and h is not previous and h != previous:
             self.accelerator.forget()  # the interface Jacobian depends on the step size
         states = self._save_states()
         rejections = discards = error_rejections = total = 0
         try:
             at_start = True
             while True:
-                attempt = self._iterate(t, h, states, at_start)
+                attempt = self._iterate(tf, hf, end, states, at_start)
                 at_start = False
                 total += attempt.iterations
                 if attempt.converged:
@@ -611,19 +716,20 @@ class Master:
                 self.accelerator.discard_step()
                 self.accelerator.forget()
                 self._clean_steps = 0
-                log.debug("t=%.9g: step %.3e rejected (%s)", float(t), float(h), attempt.reason)
+                log.debug("t=%.9g: step %.3e rejected (%s)", tf, hf, attempt.reason)
                 if smaller < self._min_step or smaller >= h:
                     self._restore_states(states)
-                    raise StepSizeTooSmallError(float(t), float(h), attempt.residual,
-                                                attempt.reason)
+                    raise StepSizeTooSmallError(tf, hf, attempt.residual, attempt.reason)
                 h = smaller
                 self.step_size = smaller
+                hf, end, ticks = float(h), float(self.time + h), None
         finally:
             self._free_states(states)
         self.accelerator.accept_step()
         assert attempt.values is not None  # a converged attempt has its values
-        stats = self._accept(t, h, attempt.values, attempt.iterations, total, attempt.residual,
-                             rejections, discards, estimate, variable, error_rejections)
+        stats = self._accept(self.time if ticks is None else None, h, attempt.values,
+                             attempt.iterations, total, attempt.residual, rejections, discards,
+                             estimate, variable, error_rejections, (ticks, end, hf))
         if controlled:
             self._propose_step(h, estimate, rejections)
         return stats
@@ -694,28 +800,36 @@ class Master:
         estimate, variable = self._estimate(float(t + h), fresh, defect)
         return self._accept(t, h, fresh, 1, 1, residual, 0, 0, estimate, variable)
 
-    def _accept(self, t: Fraction, h: Fraction, values: np.ndarray, iterations: int,
+    def _accept(self, t: Fraction | None, h: Fraction, values: np.ndarray, iterations: int,
                 total: int, residual: float, rejections: int, discards: int,
-                estimate: float = math.nan, variable: int = -1,
-                error_rejections: int = 0) -> StepStats:
-        self.time = t + h
+                estimate: float = math.nan, variable: int = -1, error_rejections: int = 0,
+                clock: tuple[int | None, float, float] | None = None) -> StepStats:
+        """Accept the step h from t; `clock` = (the end in ticks, its float, float(h)) where
+        `advance` worked the step out in ticks (then t is None)."""
+        if clock is not None and clock[0] is not None:
+            self._ticks, self._time = clock[0], None
+            end, step = clock[1], clock[2]
+        else:
+            assert t is not None  # given unless the end is in ticks
+            self.time = t + h
+            end, step = float(self.time), float(h)
         self.values = values
         self._error_magnitude = np.maximum(self._error_magnitude, np.abs(values))
         if self._pending_error is not None:
-            self._error_log.append((self.step_index + 1, float(self.time), self._pending_error))
+            self._error_log.append((self.step_index + 1, end, self._pending_error))
             self._pending_error = None
-        self._history.append((float(self.time), values.copy()))
+        self._history.append((end, values.copy()))
         self.step_index += 1
         self._previous_step = h
         if rejections == 0 and not self.step_control.error_controlled:
             self._clean_steps += 1
             if self._clean_steps >= self.step_control.growth_after and (
-                self.step_size < self._max_step
+                self.step_size is not self._max_step and self.step_size < self._max_step
             ):
                 self.step_size = min(self.step_size * self._growth, self._max_step)
                 self._clean_steps = 0
                 self._realign = True
-        return StepStats(self.step_index, float(self.time), float(h), iterations, total,
+        return StepStats(self.step_index, end, step, iterations, total,
                          residual, rejections, discards, estimate, variable, error_rejections)
 
     def error_report(self) -> dict[str, Any]:
@@ -733,6 +847,10 @@ class Master:
         """True if the current time is a reporting time (every step without an interval)."""
         if self.output_interval is None:
             return True
+        now, interval = self._ticks, self._interval_ticks
+        if now is not None and interval is not None and self._integer_clock:
+            assert self._start_ticks is not None  # on the grid by construction
+            return (now - self._start_ticks) % interval == 0 or now == self._stop_ticks
         cached = self._output_cache
         if cached is not None and cached[0] < self.time <= cached[1]:
             # no output time lies between cached[0] and cached[1]
