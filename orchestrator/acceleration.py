@@ -21,6 +21,7 @@ its tolerance scale), so that forces in N and displacements in m weigh alike.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -70,6 +71,15 @@ def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     with np.errstate(call=_SINGULAR_ERROR, invalid="call", over="ignore",
                      divide="ignore", under="ignore"):
         return _GUFUNCS.solve1(a, b, signature="dd->d")
+
+
+@functools.lru_cache(maxsize=8)
+def _identity(n: int) -> np.ndarray:
+    """np.eye(n), made once per size (read only: the master's few sizes are reused every
+    step)."""
+    identity = np.eye(n)
+    identity.flags.writeable = False
+    return identity
 
 
 def _norm(vector: np.ndarray) -> float:
@@ -331,7 +341,7 @@ class JacobianIQN(IQNILS):
         if jacobian is None or not np.all(np.isfinite(jacobian)):
             self._prior = None
             return
-        self._prior = np.asarray(jacobian, dtype=float) - np.eye(len(jacobian))
+        self._prior = np.asarray(jacobian, dtype=float) - _identity(len(jacobian))
         self._complete = complete
 
     @property
@@ -355,7 +365,7 @@ class JacobianIQN(IQNILS):
         self._images.append(image.copy())
         columns = self._columns(reuse=not self._complete)
         rest = -residual
-        step = np.zeros_like(x)
+        step = None  # zero: the Newton part below is added to 0.0 (as to np.zeros_like(x))
         if columns is not None:
             v, w = self._filter(*columns)
             if v.shape[1] > 0:
@@ -363,7 +373,8 @@ class JacobianIQN(IQNILS):
                 rest = -residual - v @ coefficients
                 step = (w - v) @ coefficients
         try:
-            step = step + solve(self._prior, rest)
+            newton = solve(self._prior, rest)
+            step = newton + 0.0 if step is None else step + newton
         except np.linalg.LinAlgError:
             self._drop_prior()
             self._residuals.pop()

@@ -268,6 +268,7 @@ class FmuSlave:
             # caller holds this instance and frees it
             interrupts.leave_call(raise_pending=False)
         self._freed = False
+        self._component = self._fmu.component
         self._direct = self._direct_functions()
         # value references -> (their ctypes array, count, a ctypes array for the values)
         self._real_buffers: dict[tuple[int, ...], tuple[Any, int, Any]] = {}
@@ -303,7 +304,7 @@ class FmuSlave:
         FMICallException, and every error an FmuCallError worded as `_call` words it."""
         interrupts.enter_call()
         try:
-            status = function(self._fmu.component, *args)
+            status = function(self._component, *args)
             if status > fmi2Warning:
                 raise FMICallException(function=what, status=status)
             return status
@@ -387,7 +388,9 @@ class FmuSlave:
         direct = self._direct
         if direct is not None:
             try:
-                refs, count, array = self._real_buffer(vrs)  # type: ignore[misc]
+                # the master's lists are known: one dict look-up (`_real_buffer` makes them)
+                buffer = self._real_buffers.get(tuple(vrs)) or self._real_buffer(vrs)
+                refs, count, array = buffer  # type: ignore[misc]
                 if len(values) != count:
                     raise ValueError("not one value per value reference")
                 array[:] = values
@@ -402,7 +405,8 @@ class FmuSlave:
         direct = self._direct
         if direct is not None:
             try:
-                refs, count, array = self._real_buffer(vrs)  # type: ignore[misc]
+                buffer = self._real_buffers.get(tuple(vrs)) or self._real_buffer(vrs)
+                refs, count, array = buffer  # type: ignore[misc]
             except Exception:  # noqa: S110 - fmpy's path raises as it always did
                 pass
             else:
@@ -437,7 +441,7 @@ class FmuSlave:
                 self._fmu.doStep(currentCommunicationPoint=current_time,
                                  communicationStepSize=step_size)
             else:
-                status = direct["fmi2DoStep"](self._fmu.component, current_time, step_size,
+                status = direct["fmi2DoStep"](self._component, current_time, step_size,
                                               fmi2True)
                 if status > fmi2Warning:
                     raise FMICallException(function="fmi2DoStep", status=status)

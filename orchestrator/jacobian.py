@@ -178,6 +178,7 @@ class _SlaveBlock:
                     self._targets.append((a, b))
         self._rows = np.array([a for a, _ in self._targets], dtype=int)
         self._cols = np.array([b for _, b in self._targets], dtype=int)
+        self._all_finite = np.ones(len(self._targets), dtype=bool).tobytes()
 
     @property
     def declares(self) -> bool:
@@ -196,6 +197,10 @@ class _SlaveBlock:
         if len(values) != len(self._targets):
             raise ValueError(f"{len(values)} values for {len(self._targets)} derivatives")
         read = np.array(values, dtype=float).reshape(len(self._targets))
+        if math.isfinite(read.sum()):  # a finite sum: every value is finite (no where needed)
+            if self._targets:
+                block[self._rows, self._cols] = read
+            return block, self._all_finite
         finite = np.isfinite(read)
         if self._targets:
             block[self._rows, self._cols] = np.where(finite, read, 0.0)
@@ -251,6 +256,7 @@ class InterfaceJacobian:
                     fresh_rows.append(b)
                     fresh_sources.append(int(k))
             fresh = (np.array(fresh_rows, dtype=int), np.array(fresh_sources, dtype=int))
+            template.flags.writeable = False  # `assemble` uses it as it is where it can
             self._plans.append((j, block, ks, template, fresh))
         self._complete: dict[tuple, bool] = {}
 
@@ -286,10 +292,12 @@ class InterfaceJacobian:
         total = np.zeros((self.n_sources, len(self.tear)))
         pattern = []
         for j, block, ks, template, fresh in self._plans:
-            d_in = template.copy()
             rows, sources = fresh
             if len(rows):
+                d_in = template.copy()
                 d_in[rows] = total[sources]  # copies: the rows as assemble_full sets them
+            else:
+                d_in = template  # read only below
             if block is None:
                 block_values = np.zeros((len(ks), len(d_in)))
                 finite: bytes | None = None

@@ -56,6 +56,13 @@ from .slave import Slave, input_mode_for
 log = logging.getLogger("orchestrator")
 
 
+def _as_slice(indices: np.ndarray) -> np.ndarray | slice:
+    """`indices` as the slice of the same elements if they are consecutive and ascending."""
+    if len(indices) and np.array_equal(indices, np.arange(indices[0], indices[0] + len(indices))):
+        return slice(int(indices[0]), int(indices[0]) + len(indices))
+    return indices
+
+
 class ExplicitCouplingWarning(UserWarning):
     """Explicit coupling: no iteration and no rollback, accuracy and stability unchecked."""
 
@@ -401,8 +408,11 @@ class Master:
         # the first pass reads the step-Jacobian values in the same fmi2GetReal call as the
         # outputs (one FMI call fewer per slave and step; values read after the same doStep)
         merged = out_vrs + jac_vrs if out_vrs and jac_vrs and self._merge_reads else None
-        return (self.slaves[j], vrs, idx, reads_guess, source, self._modes[j], out_vrs, ks,
-                jac_vrs, merged)
+        # consecutive indices as slices: a[k0:k1] reads and assigns what a[ks] does, faster
+        if source != "mixed":
+            idx = _as_slice(idx)
+        return (self.slaves[j], vrs, idx, reads_guess, source, self._modes[j], out_vrs,
+                _as_slice(ks), jac_vrs, merged)
 
     @property
     def interface_names(self) -> list[str]:
@@ -478,8 +488,10 @@ class Master:
 
     def read_records(self) -> np.ndarray:
         """Current values of the recorded (non-interface) variables."""
-        parts = [np.asarray(slave.get_real(vrs), dtype=float) for slave, vrs in self._records]
-        return np.concatenate(parts) if parts else np.zeros(0)
+        row: list[float] = []
+        for slave, vrs in self._records:
+            row += slave.get_real(vrs)  # one list, one array (not one per slave)
+        return np.array(row, dtype=float)
 
     # -- one pass over the slaves -------------------------------------------------------
     def _evaluate(self, t: float, h: float, guess: np.ndarray,
@@ -501,6 +513,8 @@ class Master:
                     values = guess[idx]
                 elif source == "fresh":
                     values = fresh[idx]
+                    if isinstance(idx, slice):
+                        values = values.copy()  # not a view: fresh changes below
                 else:
                     values = np.where(reads_guess, guess[idx], fresh[idx])
                 if mode == "end-of-step":

@@ -45,8 +45,11 @@ def chord_deviation(times: Sequence[float], values: Sequence[np.ndarray]) -> np.
     The parabola is y1 + f[t1, t2] (t - t1) + f[t0, t1, t2] (t - t1)(t - t2): the deviation is
     |f[t0, t1, t2]| h^2 / 4, h = t2 - t1, i.e. |u''| h^2 / 8 with u'' = 2 f[t0, t1, t2].
     """
-    t0, t1, t2 = (float(t) for t in times)
-    y0, y1, y2 = (np.asarray(v, dtype=float) for v in values)
+    t0, t1, t2 = times
+    t0, t1, t2 = float(t0), float(t1), float(t2)
+    y0, y1, y2 = values
+    y0, y1, y2 = (np.asarray(y0, dtype=float), np.asarray(y1, dtype=float),
+                  np.asarray(y2, dtype=float))
     second = ((y2 - y1) / (t2 - t1) - (y1 - y0) / (t1 - t0)) / (t2 - t0)
     return np.abs(second) * (t2 - t1) ** 2 / 4.0
 
