@@ -338,7 +338,7 @@ class JacobianIQN(IQNILS):
 
     def set_jacobian(self, jacobian: np.ndarray | None, complete: bool = False) -> None:
         """The prior d G / d x for this step (scaled variables), or None."""
-        if jacobian is None or not np.all(np.isfinite(jacobian)):
+        if jacobian is None or not np.isfinite(jacobian).all():
             self._prior = None
             return
         self._prior = np.asarray(jacobian, dtype=float) - _identity(len(jacobian))
@@ -409,6 +409,13 @@ def extrapolate(times: Sequence[float], values: Sequence[np.ndarray], time: floa
     used = min(order, len(times) - 1) + 1
     ts = list(times)[-used:]
     ys = list(values)[-used:]
+    if used == 3:  # the default order, written out: the same operations as the loop below
+        (t0, t1, t2), (y0, y1, y2) = ts, ys
+        w0 = (time - t1) / (t0 - t1) * ((time - t2) / (t0 - t2))
+        w1 = (time - t0) / (t1 - t0) * ((time - t2) / (t1 - t2))
+        w2 = (time - t0) / (t2 - t0) * ((time - t1) / (t2 - t1))
+        return (0.0 + w0 * np.asarray(y0, dtype=float) + w1 * np.asarray(y1, dtype=float)
+                + w2 * np.asarray(y2, dtype=float))
     result: np.ndarray | None = None
     for i, (ti, yi) in enumerate(zip(ts, ys, strict=True)):
         weight = 1.0

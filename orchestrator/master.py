@@ -794,9 +794,9 @@ class Master:
         # the tear variables: the inputs the master predicts and iterates (the others are
         # fresh outputs of an FMU stepped earlier in the same pass)
         tear = self._tear
-        self._pending_error = error[tear]
+        self._pending_error = tear_error = error[tear]
         magnitude = np.maximum(self._error_magnitude[tear], np.abs(values[tear]))
-        estimate, k = scaled(error[tear], self._error_atol, magnitude,
+        estimate, k = scaled(tear_error, self._error_atol, magnitude,
                              self.step_control.error_tolerance)
         return estimate, int(tear[k]) if k >= 0 else -1
 

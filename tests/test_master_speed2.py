@@ -179,3 +179,36 @@ def test_tick_floats_equal_the_fraction_floats(seed):
             rng.integers(0, 8))
         n = int(rng.integers(0, 10**9)) * int(rng.integers(1, 10**6))
         assert n / d == float(Fraction(n, d))
+
+
+def _extrapolate_loop(times, values, time, order):
+    """acceleration.extrapolate as it was before its three-point case was written out."""
+    used = min(order, len(times) - 1) + 1
+    ts, ys = list(times)[-used:], list(values)[-used:]
+    result = None
+    for i, (ti, yi) in enumerate(zip(ts, ys, strict=True)):
+        weight = 1.0
+        for j, tj in enumerate(ts):
+            if j != i:
+                weight *= (time - tj) / (ti - tj)
+        term = weight * np.asarray(yi, dtype=float)
+        result = 0.0 + term if result is None else result + term
+    return result
+
+
+def test_three_point_extrapolation_equals_the_loop_bit_for_bit():
+    from railcosim_orchestrator.acceleration import extrapolate
+
+    rng = np.random.default_rng(7)
+    for trial in range(300):
+        t0 = float(rng.uniform(0, 10))
+        steps = rng.uniform(1e-6, 1e-2, size=3) if trial % 2 else np.full(3, 1e-4)
+        times = [t0, t0 + steps[0], t0 + steps[0] + steps[1]]
+        values = [rng.normal(size=6) * 10.0 ** rng.integers(-8, 8) for _ in range(3)]
+        if trial % 7 == 0:
+            values[0][0] = -0.0
+            values[1][0] = values[2][0] = 0.0
+        for order in (2, 3):
+            new = extrapolate(times, values, times[-1] + steps[2], order)
+            old = _extrapolate_loop(times, values, times[-1] + steps[2], order)
+            assert np.array_equal(new, old) and new.tobytes() == old.tobytes()
