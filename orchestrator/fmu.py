@@ -461,7 +461,8 @@ class FmuSlave:
         direct = self._direct
         if direct is None:
             return self._call("fmi2GetFMUstate", self._fmu.getFMUstate)
-        state = fmi2FMUstate()
+        state = fmi2FMUstate()  # NULL: a new state (FMI 2.0 allows passing an old one to be
+        # overwritten, but pythonfmu 0.7 then drops the old one without freeing it)
         self._direct_call("fmi2GetFMUstate", direct["fmi2GetFMUstate"], byref(state))
         return state
 

@@ -242,6 +242,7 @@ class InterfaceJacobian:
         # (row, source) of the inputs fed fresh outputs); `complete` per pattern of zeros
         position = {int(k): p for p, k in enumerate(self.tear)}
         self._plans = []
+        self._template_patterns: dict[int, bytes] = {}
         for j, block in enumerate(self.blocks):
             idx, reads_guess = self.inputs[j]
             ks = self.outputs[j]
@@ -257,6 +258,7 @@ class InterfaceJacobian:
                     fresh_sources.append(int(k))
             fresh = (np.array(fresh_rows, dtype=int), np.array(fresh_sources, dtype=int))
             template.flags.writeable = False  # `assemble` uses it as it is where it can
+            self._template_patterns[j] = (template != 0).tobytes()
             self._plans.append((j, block, ks, template, fresh))
         self._complete: dict[tuple, bool] = {}
 
@@ -296,15 +298,17 @@ class InterfaceJacobian:
             if len(rows):
                 d_in = template.copy()
                 d_in[rows] = total[sources]  # copies: the rows as assemble_full sets them
+                d_in_pattern = (d_in != 0).tobytes()
             else:
                 d_in = template  # read only below
+                d_in_pattern = self._template_patterns[j]
             if block is None:
                 block_values = np.zeros((len(ks), len(d_in)))
                 finite: bytes | None = None
             else:
                 block_values, finite = block.matrix_and_finite(values[j])
             total[ks] = block_values @ d_in
-            pattern.append(((d_in != 0).tobytes(), (block_values != 0).tobytes(), finite))
+            pattern.append((d_in_pattern, (block_values != 0).tobytes(), finite))
         key = tuple(pattern)
         complete = self._complete.get(key)
         if complete is None:

@@ -567,7 +567,8 @@ class Master:
         tear = self._tear
         x = guess[tear]
         start = np.abs(self.values[tear])
-        self._magnitude = np.maximum(self._magnitude, np.maximum(start, np.abs(x)))
+        x_size: np.ndarray | None = np.abs(x)  # |x| of the first pass, then None: anew
+        self._magnitude = np.maximum(self._magnitude, np.maximum(start, x_size))
         weights = None
         acc = self.accelerator
         acc.start_step()
@@ -597,8 +598,12 @@ class Master:
             if not np.isfinite(fresh).all():
                 return _Attempt(False, iteration, residual, "non-finite interface values")
             # convergence test: |G(x) - x| <= atol + rtol * max(|x(t)|, |x|, |G(x)|)
-            tolerance = self._atol + self._rtol * np.maximum(start, np.maximum(np.abs(x),
-                                                                               np.abs(image)))
+            if x_size is None:
+                x_size = np.abs(x)
+            image_size = np.abs(image)
+            tolerance = self._atol + self._rtol * np.maximum(start, np.maximum(x_size,
+                                                                               image_size))
+            x_size = None
             residual = float((np.abs(image - x) / tolerance).max()) if len(tear) else 0.0
             if residual <= 1.0:
                 return _Attempt(True, iteration, residual, values=fresh, end=end)
@@ -607,7 +612,7 @@ class Master:
                 # secant information stays consistent: the tolerance at the largest magnitude
                 # the variable has had in the run, this first image included (a variable
                 # passing through zero keeps a sensible scale)
-                self._magnitude = np.maximum(self._magnitude, np.abs(image))
+                self._magnitude = np.maximum(self._magnitude, image_size)
                 weights = self._atol + self._rtol * self._magnitude
             if jacobian_values is not None:
                 jac, complete = self._jacobian.assemble(jacobian_values)

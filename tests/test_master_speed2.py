@@ -212,3 +212,45 @@ def test_three_point_extrapolation_equals_the_loop_bit_for_bit():
             new = extrapolate(times, values, times[-1] + steps[2], order)
             old = _extrapolate_loop(times, values, times[-1] + steps[2], order)
             assert np.array_equal(new, old) and new.tobytes() == old.tobytes()
+
+
+@pytest.mark.slow  # two FMU builds and the 30-bay modal model (cached per session)
+def test_merged_reads_on_the_project_fmus(host_case, host_modal_cache, ci_track, monkeypatch):
+    """The project's FMUs (they declare step Jacobians: Newton, as the paper case): reading the
+    Jacobian values in the outputs' fmi2GetReal call sets the same values in every pass and
+    gives the same results, bit for bit, with 2 fmi2GetReal calls fewer per step."""
+    import dataclasses
+
+    from railcosim_orchestrator.api import run_case
+    from railcosim_orchestrator.case import load_case
+    from railcosim_orchestrator.fmu import FmuSlave
+
+    ci_track("rigid")  # the model the track FMU finds in $RAILCOSIM_CACHE_DIR
+    case = dataclasses.replace(load_case(host_case), stop_time=0.003)
+    runs = []
+    for merged in (True, False):
+        sent, reads = [], []
+        set_real, get_real = FmuSlave.set_real, FmuSlave.get_real
+
+        def logged_set(self, vrs, values, sent=sent, set_real=set_real):
+            sent.append((self.name, tuple(vrs), tuple(values)))
+            set_real(self, vrs, values)
+
+        def logged_get(self, vrs, reads=reads, get_real=get_real):
+            reads.append(self.name)
+            return get_real(self, vrs)
+
+        with monkeypatch.context() as patch:
+            patch.setattr(Master, "_merge_reads", merged)
+            patch.setattr(FmuSlave, "set_real", logged_set)
+            patch.setattr(FmuSlave, "get_real", logged_get)
+            result = run_case(case, output_dir=None, progress=False)
+        runs.append((sent, len(reads), result))
+    (sent_new, reads_new, new), (sent_old, reads_old, old) = runs
+    steps = len(new.steps["step"])
+    assert steps == 30 and new.mean_iterations > 1.5
+    assert sent_new == sent_old
+    assert np.array_equal(new.values, old.values) and np.array_equal(new.time, old.time)
+    for name in new.steps:
+        assert np.array_equal(new.steps[name], old.steps[name], equal_nan=True), name
+    assert reads_old - reads_new == 2 * steps  # both FMUs declare: one call fewer each
