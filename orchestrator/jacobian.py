@@ -196,7 +196,9 @@ class _SlaveBlock:
             return block, None
         if len(values) != len(self._targets):
             raise ValueError(f"{len(values)} values for {len(self._targets)} derivatives")
-        read = np.array(values, dtype=float).reshape(len(self._targets))
+        read = np.array(values, dtype=float)
+        if read.ndim != 1:
+            read = read.reshape(len(self._targets))
         if math.isfinite(read.sum()):  # a finite sum: every value is finite (no where needed)
             if self._targets:
                 block[self._rows, self._cols] = read
