@@ -409,10 +409,8 @@ class Master:
         # outputs (one FMI call fewer per slave and step; values read after the same doStep)
         merged = out_vrs + jac_vrs if out_vrs and jac_vrs and self._merge_reads else None
         # consecutive indices as slices: a[k0:k1] reads and assigns what a[ks] does, faster
-        if source != "mixed":
-            idx = _as_slice(idx)
-        return (self.slaves[j], vrs, idx, reads_guess, source, self._modes[j], out_vrs,
-                _as_slice(ks), jac_vrs, merged)
+        return (self.slaves[j], vrs, idx if source == "mixed" else _as_slice(idx), reads_guess,
+                source, self._modes[j], out_vrs, _as_slice(ks), jac_vrs, merged)
 
     @property
     def interface_names(self) -> list[str]:
@@ -567,8 +565,9 @@ class Master:
         tear = self._tear
         x = guess[tear]
         start = np.abs(self.values[tear])
-        x_size: np.ndarray | None = np.abs(x)  # |x| of the first pass, then None: anew
-        self._magnitude = np.maximum(self._magnitude, np.maximum(start, x_size))
+        first_size = np.abs(x)
+        self._magnitude = np.maximum(self._magnitude, np.maximum(start, first_size))
+        x_size: np.ndarray | None = first_size  # |x| of the first pass, then None: anew
         weights = None
         acc = self.accelerator
         acc.start_step()
