@@ -324,7 +324,7 @@ class Master:
             return None
         step = self.step_size
         if step is not self._step_memo[0]:
-            self._step_memo = (step, self._on_grid(step))
+            self._step_memo = (step, self._on_grid(step) if isinstance(step, Fraction) else None)
         if until is not self._until_memo[0]:
             self._until_memo = (until, self._on_grid(until))
         h = self._step_memo[1]

@@ -114,6 +114,7 @@ SCHEDULES = {
     "a restored snapshot": dict(pauses=(0.25,), restore_at=0.25,
                                 discard=_discard_windows([(0.3, 0.31, 0.004)])),
     "iqn-ils": dict(acceleration="iqn-ils", interval=0.025),
+    "a negative start time": dict(start=-0.05, interval=0.02, stop=0.3),
 }
 
 
