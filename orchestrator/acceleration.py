@@ -21,6 +21,7 @@ its tolerance scale), so that forces in N and displacements in m weigh alike.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections import deque
 from collections.abc import Sequence
@@ -70,6 +71,15 @@ def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     with np.errstate(call=_SINGULAR_ERROR, invalid="call", over="ignore",
                      divide="ignore", under="ignore"):
         return _GUFUNCS.solve1(a, b, signature="dd->d")
+
+
+@functools.lru_cache(maxsize=8)
+def _identity(n: int) -> np.ndarray:
+    """np.eye(n), made once per size (read only: the master's few sizes are reused every
+    step)."""
+    identity = np.eye(n)
+    identity.flags.writeable = False
+    return identity
 
 
 def _norm(vector: np.ndarray) -> float:
@@ -328,10 +338,10 @@ class JacobianIQN(IQNILS):
 
     def set_jacobian(self, jacobian: np.ndarray | None, complete: bool = False) -> None:
         """The prior d G / d x for this step (scaled variables), or None."""
-        if jacobian is None or not np.all(np.isfinite(jacobian)):
+        if jacobian is None or not np.isfinite(jacobian).all():
             self._prior = None
             return
-        self._prior = np.asarray(jacobian, dtype=float) - np.eye(len(jacobian))
+        self._prior = np.asarray(jacobian, dtype=float) - _identity(len(jacobian))
         self._complete = complete
 
     @property
@@ -355,7 +365,7 @@ class JacobianIQN(IQNILS):
         self._images.append(image.copy())
         columns = self._columns(reuse=not self._complete)
         rest = -residual
-        step = np.zeros_like(x)
+        step = None  # zero: the Newton part below is added to 0.0 (as to np.zeros_like(x))
         if columns is not None:
             v, w = self._filter(*columns)
             if v.shape[1] > 0:
@@ -363,7 +373,8 @@ class JacobianIQN(IQNILS):
                 rest = -residual - v @ coefficients
                 step = (w - v) @ coefficients
         try:
-            step = step + solve(self._prior, rest)
+            newton = solve(self._prior, rest)
+            step = newton + 0.0 if step is None else step + newton
         except np.linalg.LinAlgError:
             self._drop_prior()
             self._residuals.pop()
@@ -398,6 +409,13 @@ def extrapolate(times: Sequence[float], values: Sequence[np.ndarray], time: floa
     used = min(order, len(times) - 1) + 1
     ts = list(times)[-used:]
     ys = list(values)[-used:]
+    if used == 3:  # the default order, written out: the same operations as the loop below
+        (t0, t1, t2), (y0, y1, y2) = ts, ys
+        w0 = (time - t1) / (t0 - t1) * ((time - t2) / (t0 - t2))
+        w1 = (time - t0) / (t1 - t0) * ((time - t2) / (t1 - t2))
+        w2 = (time - t0) / (t2 - t0) * ((time - t1) / (t2 - t1))
+        return (0.0 + w0 * np.asarray(y0, dtype=float) + w1 * np.asarray(y1, dtype=float)
+                + w2 * np.asarray(y2, dtype=float))
     result: np.ndarray | None = None
     for i, (ti, yi) in enumerate(zip(ts, ys, strict=True)):
         weight = 1.0

@@ -178,6 +178,7 @@ class _SlaveBlock:
                     self._targets.append((a, b))
         self._rows = np.array([a for a, _ in self._targets], dtype=int)
         self._cols = np.array([b for _, b in self._targets], dtype=int)
+        self._all_finite = np.ones(len(self._targets), dtype=bool).tobytes()
 
     @property
     def declares(self) -> bool:
@@ -195,7 +196,13 @@ class _SlaveBlock:
             return block, None
         if len(values) != len(self._targets):
             raise ValueError(f"{len(values)} values for {len(self._targets)} derivatives")
-        read = np.array(values, dtype=float).reshape(len(self._targets))
+        read = np.array(values, dtype=float)
+        if read.ndim != 1:
+            read = read.reshape(len(self._targets))
+        if math.isfinite(read.sum()):  # a finite sum: every value is finite (no where needed)
+            if self._targets:
+                block[self._rows, self._cols] = read
+            return block, self._all_finite
         finite = np.isfinite(read)
         if self._targets:
             block[self._rows, self._cols] = np.where(finite, read, 0.0)
@@ -237,6 +244,7 @@ class InterfaceJacobian:
         # (row, source) of the inputs fed fresh outputs); `complete` per pattern of zeros
         position = {int(k): p for p, k in enumerate(self.tear)}
         self._plans = []
+        self._template_patterns: dict[int, bytes] = {}
         for j, block in enumerate(self.blocks):
             idx, reads_guess = self.inputs[j]
             ks = self.outputs[j]
@@ -251,6 +259,8 @@ class InterfaceJacobian:
                     fresh_rows.append(b)
                     fresh_sources.append(int(k))
             fresh = (np.array(fresh_rows, dtype=int), np.array(fresh_sources, dtype=int))
+            template.flags.writeable = False  # `assemble` uses it as it is where it can
+            self._template_patterns[j] = (template != 0).tobytes()
             self._plans.append((j, block, ks, template, fresh))
         self._complete: dict[tuple, bool] = {}
 
@@ -286,17 +296,21 @@ class InterfaceJacobian:
         total = np.zeros((self.n_sources, len(self.tear)))
         pattern = []
         for j, block, ks, template, fresh in self._plans:
-            d_in = template.copy()
             rows, sources = fresh
             if len(rows):
+                d_in = template.copy()
                 d_in[rows] = total[sources]  # copies: the rows as assemble_full sets them
+                d_in_pattern = (d_in != 0).tobytes()
+            else:
+                d_in = template  # read only below
+                d_in_pattern = self._template_patterns[j]
             if block is None:
                 block_values = np.zeros((len(ks), len(d_in)))
                 finite: bytes | None = None
             else:
                 block_values, finite = block.matrix_and_finite(values[j])
             total[ks] = block_values @ d_in
-            pattern.append(((d_in != 0).tobytes(), (block_values != 0).tobytes(), finite))
+            pattern.append((d_in_pattern, (block_values != 0).tobytes(), finite))
         key = tuple(pattern)
         complete = self._complete.get(key)
         if complete is None:
