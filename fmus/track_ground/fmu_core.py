@@ -420,7 +420,8 @@ class _RailSurface:
                         f"[{self.profile.start!r}, {self.profile.end!r}] m")
         return None
 
-    def evaluate(self, x: np.ndarray, speed: np.ndarray) -> tuple[list[float], list[float]]:
+    def evaluate(self, x: np.ndarray, speed: np.ndarray | float
+                 ) -> tuple[list[float], list[float]]:
         """(irregularity m, its rate v dz/dx m/s) under contacts at x moving at ``speed``, as
         floats (the numbers of the arrays scale z(x + offset) and their slope times speed).
 
@@ -444,7 +445,9 @@ class _RailSurface:
                 if len(self._values) >= 8:
                     self._values.pop(next(iter(self._values)))
                 self._values[key] = found
-        return found[0], [slope * v for slope, v in zip(found[1], speed.tolist(), strict=True)]
+        speeds = (speed.tolist() if isinstance(speed, np.ndarray) and speed.ndim
+                  else [float(speed)] * len(found[1]))  # a scalar: every contact's speed
+        return found[0], [slope * v for slope, v in zip(found[1], speeds, strict=True)]
 
 
 _FEW_POINTS = 8
