@@ -19,6 +19,9 @@ For each case, every run in its own spawned process (OpenBLAS single-threaded):
   read from git) and new;
 * FMU instantiation (instantiate, set up, parameters, initialisation; warm cache, numba's
   on-disk cache warm after the first run), old and new;
+* numba's fixed cost in a fresh process: its import and the first load of a tiny cached
+  kernel (numba's target initialisation), which every fresh-process wall of the new path
+  contains;
 * with ``--warm-process``, each co-simulation run a second time in the same process (numba
   imported, kernels and modules loaded: what a sweep worker or an interactive session pays
   from its second run on), printed in its own table.
@@ -127,6 +130,10 @@ def _job(kind: str, case_file: str, variant: str, setting: float, lead_in: float
          queue) -> None:
     """One timed run in a fresh process (environment set before anything is imported)."""
     os.environ.update(OLD_ENV if variant == "old" else NEW_ENV)
+    if kind == "numba":  # numba's fixed cost in a fresh process, before anything else
+        queue.put({"kind": kind, "variant": variant, "setting": setting,
+                   **_numba_fixed_cost()})
+        return
     _job_body(kind, case_file, variant, setting, lead_in, queue)
 
 
@@ -237,6 +244,43 @@ def _instantiate(case_file: str) -> dict[str, float]:
         slave.terminate()
         slave.free()
     return out
+
+
+_TINY_KERNEL = '''import numba
+
+
+@numba.njit(cache=True)
+def add_one(x):
+    return x + 1.0
+'''
+
+
+def _numba_fixed_cost() -> dict[str, float]:
+    """Seconds to import numba and to load and call one tiny kernel from numba's on-disk
+    cache, in this (fresh) process: what every process that uses the compiled kernels pays
+    once, whatever the model (numba's target initialisation happens at the first load)."""
+    import importlib.util
+    import subprocess
+
+    folder = Path(tempfile.gettempdir()) / "bench_speed_numba_fixed_cost"
+    folder.mkdir(exist_ok=True)
+    source = folder / "bench_speed_tiny_kernel.py"
+    if not source.is_file() or source.read_text() != _TINY_KERNEL:
+        source.write_text(_TINY_KERNEL)
+    # compile and cache it in another process first, so that this one only loads it
+    subprocess.run([sys.executable, "-c", "import sys; sys.path.insert(0, sys.argv[1]); "
+                    "import bench_speed_tiny_kernel as k; k.add_one(1.0)", str(folder)],
+                   check=True)
+    started = time.perf_counter()
+    import numba  # noqa: F401
+
+    imported = time.perf_counter()
+    spec = importlib.util.spec_from_file_location("bench_speed_tiny_kernel", source)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules["bench_speed_tiny_kernel"] = module
+    spec.loader.exec_module(module)
+    module.add_one(1.0)
+    return {"import": imported - started, "first load": time.perf_counter() - imported}
 
 
 class _Series:
@@ -416,6 +460,7 @@ def _bench_case(ctx, work: Path, name: str, stop: float, lead_in: float,
         _run(ctx, "profile", case_file, variant, 1e-4, lead_in) for variant in ("old", "new")]
     inits = [_run(ctx, "instantiate", case_file, v, 0.0, lead_in, baseline)
              for v in ("old", "new")]
+    fixed = _run(ctx, "numba", case_file, "new", 0.0, lead_in)
     reference = rows[0] if not args.no_monolithic else None
 
     old = ("the baseline " + args.baseline_python if baseline
@@ -466,6 +511,9 @@ def _bench_case(ctx, work: Path, name: str, stop: float, lead_in: float,
           + ", ".join(f"{v}: " + ", ".join(f"{k} {s:.2f}" for k, s in row.items()
                                            if k not in ("kind", "variant", "setting"))
                       for v, row in zip(("old", "new"), inits, strict=True)))
+    print(f"numba's fixed cost in a fresh process (in every new-path fresh-process wall above): "
+          f"import {fixed['import']:.2f} s, first load of a cached kernel (target "
+          f"initialisation) {fixed['first load']:.2f} s")
 
 
 if __name__ == "__main__":
