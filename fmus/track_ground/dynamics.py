@@ -463,6 +463,8 @@ class MovingLoadTrack:
             r = _frozen(np.zeros((1, m), dtype=complex))
             self._modal_step(z, z, z, z, z, z, z, r, r, self.rail.weight,
                              self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4)
+            self._modal_state(z, z, z, z, z, z, z, r, r, self.rail.weight,
+                              self.rail.eigenvalues, np.zeros(1), 1e-4, 1e-4)
             geo = self._compiled_geometry(model.rail_x[:1].copy())
             assert self._first_pass is not None
             self._first_pass(z, z, z, z, z, z, z, r, r, self.rail.weight,

@@ -131,16 +131,19 @@ def compiled_modal_step() -> Callable[..., tuple[np.ndarray, ...]] | None:
 
 def compiled_modal_state() -> Callable[..., tuple[np.ndarray, ...]] | None:
     """The numba kernel with the arguments of :func:`modal_step_numpy` giving only the state
-    part of its result, (q, g, dg/dt, dq/dt), or None."""
+    part of its result, (q, g, dg/dt, dq/dt) (read-only: rows of one array, the kernel's one
+    result: ``kernels_numba.modal_state``, the loop of ``modal_step``, the same bits), or
+    None."""
     module = _compiled_module()
     if module is None:
         return None
-    kernel = module.modal_step
+    kernel = module.modal_state
 
     def modal_state(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp):
-        return kernel(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam,
-                      _forces(force), float(h), float(hp), E, E,
-                      0)[:4]
+        state = kernel(E, c0, c1, c2, q0, g0, g_prev, rows, weight, lam, _forces(force),
+                       float(h), float(hp))
+        state.setflags(write=False)  # its rows (views) are read-only too
+        return tuple(state)
 
     return modal_state
 

@@ -83,34 +83,19 @@ def _pair_sums(rows_v, rows_dxv, wq, wqd, kv, krv, jacobian, sums, jac):
 
 
 @numba.njit(cache=True, nogil=True)
-def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp, wk,
-               wk_rate, parts):
-    """The step's per-mode arithmetic: end load g = F @ rows, the exact update of q for the
-    quadratic load, the end load rate, dq/dt, and the three contractions the rail outputs need
-    (rows @ (w q), rows @ (w dq/dt), rows_dx @ (w q)), real parts, as ``sums`` (3, P) (if
-    ``parts`` >= 1, else zeros); with ``parts`` = 2 also their derivatives with respect to the
-    end forces, ``jac`` (3, P, P): Re(rows wk rows^T), Re(rows wk_rate rows^T),
-    Re(rows_dx wk rows^T), [k, i, j] = d / d F_j (else zeros). Returns (q, g, rate, qdot,
-    sums, jac).
-
-    Written on the real and imaginary parts (the complex arrays seen as interleaved floats;
-    the products are those of complex multiplication) and with the sums over the modes in
-    scalar accumulators, one contact (pair) at a time: a third faster than complex numbers
-    with all sums in memory in one loop (measured for 2 contacts). Divisions by h, hp and
-    h + hp are products with their inverses (results within an ulp of numpy's)."""
+def _advance(E, c0, c1, c2, q0, g0, g_prev, rows, weight, lam, force, h, hp, state, wq, wqd):
+    """The per-mode update of ``modal_step`` into ``state`` (4, m): rows q, g, dg/dt, dq/dt at
+    the end; with ``wq``, ``wqd`` of 2 m floats also w q and w dq/dt (as interleaved floats;
+    empty: not stored). One loop shared by ``modal_step`` and ``modal_state``: the same
+    operations, the same bits."""
     m = q0.size
     p = force.size
-    q = np.empty(m, dtype=np.complex128)
-    g = np.empty(m, dtype=np.complex128)
-    rate = np.empty(m, dtype=np.complex128)
-    qdot = np.empty(m, dtype=np.complex128)
-    wq = np.empty(2 * m)
-    wqd = np.empty(2 * m)
-    qv, gv, rv, dv = _floats(q), _floats(g), _floats(rate), _floats(qdot)
+    weighted = wq.size > 0
+    qv, gv, rv, dv = (_floats(state[0]), _floats(state[1]), _floats(state[2]),
+                      _floats(state[3]))
     Ev, c0v, c1v, c2v = _floats(E), _floats(c0), _floats(c1), _floats(c2)
     q0v, g0v, gpv, lv = _floats(q0), _floats(g0), _floats(g_prev), _floats(lam)
     rows_v = _floats(rows)
-    rows_dxv = _floats(rows_dx)
     curved = hp > 0.0
     inv_h = 1.0 / h
     inv_hp = 1.0 / hp if curved else 0.0
@@ -145,11 +130,51 @@ def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force,
         rv[b] = si + ci * h
         dv[a] = dr
         dv[b] = di
-        w = weight[n]
-        wq[a] = w * qr
-        wq[b] = w * qi
-        wqd[a] = w * dr
-        wqd[b] = w * di
+        if weighted:
+            w = weight[n]
+            wq[a] = w * qr
+            wq[b] = w * qi
+            wqd[a] = w * dr
+            wqd[b] = w * di
+
+
+@numba.njit(cache=True, nogil=True)
+def modal_state(E, c0, c1, c2, q0, g0, g_prev, rows, weight, lam, force, h, hp):
+    """The state part of ``modal_step`` (its loop, the same bits) as one (4, m) complex array,
+    rows q, g, dg/dt, dq/dt: a repeated pass's deferred state in one returned array (each
+    array numba returns costs about a microsecond)."""
+    state = np.empty((4, q0.size), dtype=np.complex128)
+    unused = np.empty(0)
+    _advance(E, c0, c1, c2, q0, g0, g_prev, rows, weight, lam, force, h, hp, state, unused,
+             unused)
+    return state
+
+
+@numba.njit(cache=True, nogil=True)
+def modal_step(E, c0, c1, c2, q0, g0, g_prev, rows, rows_dx, weight, lam, force, h, hp, wk,
+               wk_rate, parts):
+    """The step's per-mode arithmetic: end load g = F @ rows, the exact update of q for the
+    quadratic load, the end load rate, dq/dt, and the three contractions the rail outputs need
+    (rows @ (w q), rows @ (w dq/dt), rows_dx @ (w q)), real parts, as ``sums`` (3, P) (if
+    ``parts`` >= 1, else zeros); with ``parts`` = 2 also their derivatives with respect to the
+    end forces, ``jac`` (3, P, P): Re(rows wk rows^T), Re(rows wk_rate rows^T),
+    Re(rows_dx wk rows^T), [k, i, j] = d / d F_j (else zeros). Returns (q, g, rate, qdot,
+    sums, jac).
+
+    Written on the real and imaginary parts (the complex arrays seen as interleaved floats;
+    the products are those of complex multiplication) and with the sums over the modes in
+    scalar accumulators, one contact (pair) at a time: a third faster than complex numbers
+    with all sums in memory in one loop (measured for 2 contacts). Divisions by h, hp and
+    h + hp are products with their inverses (results within an ulp of numpy's)."""
+    m = q0.size
+    p = force.size
+    state = np.empty((4, m), dtype=np.complex128)
+    wq = np.empty(2 * m)
+    wqd = np.empty(2 * m)
+    _advance(E, c0, c1, c2, q0, g0, g_prev, rows, weight, lam, force, h, hp, state, wq, wqd)
+    q, g, rate, qdot = state[0], state[1], state[2], state[3]
+    rows_v = _floats(rows)
+    rows_dxv = _floats(rows_dx)
     sums = np.zeros((3, p))
     jac = np.zeros((3, p, p))
     if p == 2 and parts >= 1:
