@@ -295,6 +295,25 @@ class _PendingTrackState(TrackState):
         return TrackState(**arrays, previous_step=float(self.previous_step))
 
 
+def _new_state(fields: dict[str, object]) -> TrackState:
+    """``TrackState(**fields)`` (every field given) without the keyword packing of the
+    dataclass call (issue 15)."""
+    state = TrackState.__new__(TrackState)
+    state.__dict__.update(fields)
+    return state
+
+
+def _pending_state(compute: Callable[[], tuple[np.ndarray, ...]], known: dict[str, object]
+                   ) -> _PendingTrackState:
+    """``_PendingTrackState(compute, **known)`` without the keyword packing of a class call
+    (a quarter of its cost; issue 15)."""
+    state = _PendingTrackState.__new__(_PendingTrackState)
+    known["_compute"] = compute
+    known["_modal"] = None
+    state.__dict__.update(known)
+    return state
+
+
 class _StepPlan:
     """One step of the track (start state, end positions, h) in affine form: the outputs of
     the first pass (end forces ``force``) and the step's Jacobian; for other end forces F the
@@ -728,7 +747,8 @@ class MovingLoadTrack:
             rates = [s + 0.0 for s in slopes]  # + zero curvature (-0.0 becomes +0.0)
         speeds = [(xe - x0) / h for xe, x0 in zip(x_end.ravel().tolist(), state.x.tolist(),
                                                   strict=True)]
-        force, force_rate, speed = np.array(forces), np.array(rates), np.array(speeds)
+        # rows of one new array: writeable floats, as the kernels' signature has them
+        force, force_rate, speed = np.array((forces, rates, speeds))
         # the modal load quadratic through (t0 - hp, t0, t0 + h) (linear if hp = 0) and the
         # exact update of q for it, per mode (kernels.modal_step_numpy)
         args = (E, c0, c1, c2, state.q, state.modal_load, state.previous_load, geo.rows,
@@ -747,12 +767,13 @@ class MovingLoadTrack:
         else:
             q, g_end, load_rate, qdot, *sums = self._modal_step(*args)
             modal = (qdot, *sums)
-        new = TrackState(q=q, x=geo.x, force=force, modal_load=g_end,
-                         force_rate=force_rate, speed=speed, modal_load_rate=load_rate,
-                         previous_load=_shared(state.modal_load),
-                         previous_force=_shared(state.force), previous_step=h,
-                         support_force=_EMPTY, support_force_rate=_EMPTY,
-                         previous_support_force=_EMPTY)
+        new = _new_state({"q": q, "x": geo.x, "force": force, "modal_load": g_end,
+                          "force_rate": force_rate, "speed": speed,
+                          "modal_load_rate": load_rate,
+                          "previous_load": _shared(state.modal_load),
+                          "previous_force": _shared(state.force), "previous_step": h,
+                          "support_force": _EMPTY, "support_force_rate": _EMPTY,
+                          "previous_support_force": _EMPTY})
         # read-only like TrackState.freeze(): the others are shared read-only arrays already
         for array in (q, g_end, load_rate, force, force_rate, speed):
             array.setflags(write=False)
@@ -784,28 +805,30 @@ class MovingLoadTrack:
         p = force_end.size
         rail_z, rail_vz = response[:p], response[p:]
         forces = force_end.tolist()
-        # the end force rate as in step(): slope + curvature h, on floats
+        start = plan.start_force
+        # the end force rate as in step(): slope + curvature h, on floats (the same
+        # operations in the same order)
         if plan.back is not None:
             hh = h + hp
-            slopes = [(f - f0) / h for f, f0 in zip(forces, plan.start_force, strict=True)]
-            rates = [s + (s - b) / hh * h for s, b in zip(slopes, plan.back, strict=True)]
+            rates = [(s := (f - f0) / h) + (s - b) / hh * h
+                     for f, f0, b in zip(forces, start, plan.back, strict=True)]
         else:
-            rates = [(f - f0) / h + 0.0 for f, f0 in zip(forces, plan.start_force, strict=True)]
-        force = _frozen(np.array(forces))
-        force_rate = _frozen(np.array(rates))
-        E, c0, c1, c2 = self._coefficients(h)
+            rates = [(f - f0) / h + 0.0 for f, f0 in zip(forces, start, strict=True)]
+        # both as rows of one read-only array (views of a read-only array are read-only)
+        force, force_rate = _frozen(np.array((forces, rates)))
         step = self._modal_state
+        coefficients = self._coefficients(h)
         w, lam = self.rail.weight, self.rail.eigenvalues
 
         def modal() -> tuple[np.ndarray, ...]:
-            return step(E, c0, c1, c2, state.q, state.modal_load, state.previous_load,
+            return step(*coefficients, state.q, state.modal_load, state.previous_load,
                         geo.rows, geo.rows_dx, w, lam, force, h, hp)
 
-        new = _PendingTrackState(
-            modal, x=geo.x, force=force, force_rate=force_rate, speed=plan.speed,
-            previous_load=_shared(state.modal_load), previous_force=_shared(state.force),
-            previous_step=h, support_force=_EMPTY, support_force_rate=_EMPTY,
-            previous_support_force=_EMPTY)
+        new = _pending_state(modal, {
+            "x": geo.x, "force": force, "force_rate": force_rate, "speed": plan.speed,
+            "previous_load": _shared(state.modal_load), "previous_force": _shared(state.force),
+            "previous_step": h, "support_force": _EMPTY, "support_force_rate": _EMPTY,
+            "previous_support_force": _EMPTY})
         out = self._outputs_of(new, geo, rail_z, rail_vz, lambda: new.modal()[3])
         out.jacobian = plan.jacobian
         return new, out
