@@ -47,7 +47,8 @@ computes it as above and keeps its outputs and Jacobian (:class:`_StepPlan`; com
 kernel call, ``kernels_numba.first_pass``, gives the step, its rail outputs and its Jacobian);
 a repeated call with other forces, a master's
 next pass, costs a (2P, P) product, and its state's modal arrays are computed only when read
-(:class:`_PendingTrackState`: by the next step, the probes or a copy), by the same kernel, so
+(:class:`_PendingTrackState`: by the next step, the probes or a copy), by the same loop
+(compiled: ``kernels_numba.modal_state``, one call, one returned array), so
 they equal a direct step's. Outputs agree with a direct step to round-off (tested to 1e-12,
 measured 2e-15); end positions within :data:`SAME_POSITION_ULPS` ulps of a kept step's are
 that step (see :class:`MovingLoadTrack`).
