@@ -175,6 +175,10 @@ class Master:
     _integer_clock = True
     """Work out the steps of fixed step control in integer ticks (`_grid_step`; False: with
     Fractions only, as before; the tests compare the two)."""
+    _float_paths = True
+    """Work the convergence test and the error estimate out in Python floats over the few
+    tear variables (the same IEEE operations in the same order as on arrays; False: with
+    numpy, as before; the tests compare the two)."""
 
     def __init__(
         self,
@@ -388,6 +392,11 @@ class Master:
         self._atol = self._source_atol[self._tear]
         self._rtol = self._source_rtol[self._tear]
         self._error_atol = error_atol[self._tear]
+        # the same as Python lists, for the float paths (`_float_paths`)
+        self._tear_list = self._tear.tolist()
+        self._atol_list = self._atol.tolist()
+        self._rtol_list = self._rtol.tolist()
+        self._error_atol_list = self._error_atol.tolist()
         grouped: dict[str, list[tuple[str, int]]] = {}
         for slave_name, var_name in records:
             vr = self._slave_by_name[slave_name].variables[var_name].value_reference
@@ -568,6 +577,9 @@ class Master:
         first_size = np.abs(x)
         self._magnitude = np.maximum(self._magnitude, np.maximum(start, first_size))
         x_size: np.ndarray | None = first_size  # |x| of the first pass, then None: anew
+        image_size: np.ndarray | None
+        # |x(t)| as floats for `_residual_in_floats` (None: the arrays' test)
+        start_list = start.tolist() if self._float_paths and len(tear) else None
         weights = None
         acc = self.accelerator
         acc.start_step()
@@ -594,19 +606,26 @@ class Master:
                 return _Attempt(False, iteration, residual,
                                 f"FMU '{discarded_by}' returned fmi2Discard", discarded=True)
             image = fresh[tear]
-            if not np.isfinite(fresh).all():
-                return _Attempt(False, iteration, residual, "non-finite interface values")
-            # convergence test: |G(x) - x| <= atol + rtol * max(|x(t)|, |x|, |G(x)|)
-            if x_size is None:
-                x_size = np.abs(x)
-            image_size = np.abs(image)
-            tolerance = self._atol + self._rtol * np.maximum(start, np.maximum(x_size,
-                                                                               image_size))
+            quick = self._residual_in_floats(fresh, x, start_list) if start_list else None
+            if quick is None:
+                if not np.isfinite(fresh).all():
+                    return _Attempt(False, iteration, residual, "non-finite interface values")
+                # convergence test: |G(x) - x| <= atol + rtol * max(|x(t)|, |x|, |G(x)|)
+                if x_size is None:
+                    x_size = np.abs(x)
+                image_size = np.abs(image)
+                tolerance = self._atol + self._rtol * np.maximum(start, np.maximum(
+                    x_size, image_size))
+                residual = float((np.abs(image - x) / tolerance).max()) if len(tear) else 0.0
+            else:
+                residual = quick
+                image_size = None
             x_size = None
-            residual = float((np.abs(image - x) / tolerance).max()) if len(tear) else 0.0
             if residual <= 1.0:
                 return _Attempt(True, iteration, residual, values=fresh, end=end)
             if weights is None:
+                if image_size is None:
+                    image_size = np.abs(image)
                 # scaling of the accelerator's variables, fixed over the step so that the
                 # secant information stays consistent: the tolerance at the largest magnitude
                 # the variable has had in the run, this first image included (a variable
@@ -625,6 +644,31 @@ class Master:
             x = acc.update(x / weights, image / weights) * weights
         return _Attempt(False, self.settings.max_iterations, residual,
                         f"no convergence in {self.settings.max_iterations} iterations")
+
+    def _residual_in_floats(self, fresh: np.ndarray, x: np.ndarray, start: list[float]
+                            ) -> float | None:
+        """`_iterate`'s finiteness check of `fresh` and its scaled residual
+        max |G(x) - x| / (atol + rtol max(|x(t)|, |x|, |G(x)|)) over the tear variables, in
+        Python floats: the same IEEE operations in the same order as on the arrays, so the
+        same number bit for bit. None (the arrays decide, with their warnings) for a value
+        that is not finite, a scale that is zero or not finite, or a residual that is not
+        finite."""
+        values = fresh.tolist()
+        if not math.isfinite(sum(values)):
+            return None  # a non-finite value (or an overflowing sum): the arrays' check
+        worst = 0.0
+        for g, guess, s, atol, rtol in zip([values[k] for k in self._tear_list], x.tolist(),
+                                           start, self._atol_list, self._rtol_list,
+                                           strict=True):
+            scale = atol + rtol * max(s, max(abs(guess), abs(g)))
+            if not 0.0 < scale < math.inf:
+                return None
+            ratio = abs(g - guess) / scale
+            if ratio > worst:
+                worst = ratio
+            elif ratio != ratio:
+                return None  # NaN (x not finite)
+        return worst if worst < math.inf else None
 
     # -- the step loop -------------------------------------------------------------------
     def _next_stop(self, until: Fraction) -> Fraction:
@@ -787,6 +831,10 @@ class Master:
         (`railcosim_orchestrator.schedule`) over the tear variables, and the index (in
         `interface_names`) of the variable that sets it. NaN if there is neither a defect nor
         two accepted points before the step."""
+        if defect is None and len(self._history) >= 2 and self._float_paths:
+            quick = self._estimate_in_floats(t_end, values)
+            if quick is not None:
+                return quick
         error = None
         if len(self._history) >= 2:
             (t0, y0), (t1, y1) = self._history[-2], self._history[-1]
@@ -803,6 +851,40 @@ class Master:
         estimate, k = scaled(tear_error, self._error_atol, magnitude,
                              self.step_control.error_tolerance)
         return estimate, int(tear[k]) if k >= 0 else -1
+
+    def _estimate_in_floats(self, t_end: float, values: np.ndarray) -> tuple[float, int] | None:
+        """`_estimate` without a defect, worked out in Python floats over the tear variables
+        only: the same operations in the same order as `chord_deviation` and `scaled` on
+        arrays (elementwise IEEE arithmetic, so the same numbers bit for bit), without a
+        dozen numpy calls on a few elements. None (the arrays decide) for anything a float
+        path could treat differently: equal times, a zero scale, a value that is not finite.
+        """
+        (t0, y0), (t1, y1) = self._history[-2], self._history[-1]
+        t0, t1, t2 = float(t0), float(t1), float(t_end)
+        late, early, span = t2 - t1, t1 - t0, t2 - t0
+        if not (late and early and span):
+            return None
+        square = late ** 2
+        first, middle, last = y0.tolist(), y1.tolist(), values.tolist()
+        grown = self._error_magnitude.tolist()
+        tolerance = self.step_control.error_tolerance
+        errors, ratios = [], []
+        for k, atol in zip(self._tear_list, self._error_atol_list, strict=True):
+            b = middle[k]
+            c = last[k]
+            error = abs(((c - b) / late - (b - first[k]) / early) / span) * square / 4.0
+            scale = atol + tolerance * max(grown[k], abs(c))
+            if not scale:
+                return None
+            errors.append(error)
+            ratios.append(abs(error) / scale)
+        if not ratios:
+            return None
+        if not math.isfinite(sum(ratios)) or not math.isfinite(sum(grown)):
+            return None  # NaN or inf somewhere: numpy's propagation decides
+        estimate = max(ratios)
+        self._pending_error = np.array(errors)
+        return estimate, self._tear_list[ratios.index(estimate)]
 
     def _advance_explicit(self, t: Fraction, h: Fraction) -> StepStats:
         guess = self._predict(float(t + h))

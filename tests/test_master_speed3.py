@@ -1,0 +1,160 @@
+"""The master's float paths (issue 15, session 8, round 2) against the numpy code they
+replace, bit for bit.
+
+`Master._float_paths` works the convergence test of every pass and the error estimate of
+every accepted step out in Python floats over the tear variables; False gives the numpy
+code as it was. Elementwise IEEE arithmetic is the same in both (no reduction is reordered),
+so every iterate, residual and estimate must be equal with ==. The runs of the linear pair
+(test_master_speed2's schedules, and error step control, where the estimate decides
+rejections and step sizes) compare every value set, every doStep (t, h), the results and
+the step statistics; the helpers are compared directly with the numpy expressions on random
+values and on the cases they hand back to numpy (None): NaN, inf, zero scales, overflow.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from fmus_oscillator.linear_fakes import linear_pair
+from railcosim_orchestrator.api import run_master
+from railcosim_orchestrator.master import Master
+from railcosim_orchestrator.recording import Recorder
+from railcosim_orchestrator.schedule import chord_deviation, scaled
+from railcosim_orchestrator.settings import CouplingSettings, StepControl
+from test_master_speed2 import LOOP, SCHEDULES, _logged, _same
+from test_master_speed2 import _run as _run_clock
+
+
+def _run(new: bool, monkeypatch, **options):
+    with monkeypatch.context() as patch:
+        patch.setattr(Master, "_float_paths", new)
+        return _run_clock(True, monkeypatch, **options)
+
+
+@pytest.mark.parametrize("schedule", SCHEDULES)
+def test_float_paths_give_the_numpy_iterates_bit_for_bit(monkeypatch, schedule):
+    options = SCHEDULES[schedule]
+    new = _run(True, monkeypatch, **options)
+    old = _run(False, monkeypatch, **options)
+    _same(new, old)
+    steps = new[1].steps
+    assert len(steps["step"]) > 20 and np.mean(steps["total_iterations"]) > 1.2  # iterated
+    assert np.isfinite(steps["error_estimate"][2:]).all()  # estimated
+
+
+def _error_controlled(new: bool, monkeypatch, tolerance: float):
+    log: list = []
+    with monkeypatch.context() as patch:
+        patch.setattr(Master, "_float_paths", new)
+        a, b = linear_pair()
+        for slave in (a, b):
+            _logged(slave, log)
+        control = StepControl(max_step=0.05, control="error", error_tolerance=tolerance,
+                              initial_step=0.001)
+        master = Master([a, b], LOOP, control, CouplingSettings(acceleration="newton"),
+                        stop_time=0.6, records=[("a", "y1")])
+        result = run_master(master, recorder=Recorder()).result()
+        report = master.error_report()
+        master.close()
+    return log, result, report
+
+
+@pytest.mark.parametrize("tolerance", [1e-3, 1e-5])
+def test_error_control_decides_the_same_steps(monkeypatch, tolerance):
+    """Error control: the estimate sets every step size and rejects steps; the float path
+    gives the same schedule, values, statistics and the same run report."""
+    (log1, result1, report1), (log2, result2, report2) = (
+        _error_controlled(new, monkeypatch, tolerance) for new in (True, False))
+    assert log1 == log2
+    assert np.array_equal(result1.time, result2.time)
+    assert np.array_equal(result1.values, result2.values)
+    for name in result1.steps:
+        assert np.array_equal(result1.steps[name], result2.steps[name], equal_nan=True), name
+    assert report1 == report2
+    sizes = np.diff(result1.time)
+    assert len(set(sizes.round(12))) > 3  # the step size changed
+    if tolerance == 1e-5:
+        assert result1.steps["error_rejections"].sum() >= 1  # the estimate rejected steps
+
+
+def _numpy_estimate(master, t_end, values):
+    """`Master._estimate`'s numpy expressions (its code before the float path)."""
+    (t0, y0), (t1, y1) = master._history[-2], master._history[-1]
+    error = chord_deviation((t0, t1, t_end), (y0, y1, values))
+    tear = master._tear
+    magnitude = np.maximum(master._error_magnitude[tear], np.abs(values[tear]))
+    estimate, k = scaled(error[tear], master._error_atol, magnitude,
+                         master.step_control.error_tolerance)
+    return (estimate, int(tear[k]) if k >= 0 else -1), error[tear]
+
+
+def _numpy_residual(master, fresh, x, start):
+    tear = master._tear
+    image = fresh[tear]
+    tolerance = master._atol + master._rtol * np.maximum(start, np.maximum(np.abs(x),
+                                                                           np.abs(image)))
+    return float((np.abs(image - x) / tolerance).max())
+
+
+def _master(atol=1e-6):
+    master = Master(list(linear_pair()), LOOP, StepControl(max_step=0.01),
+                    CouplingSettings(acceleration="newton"))
+    master._atol = np.full(len(master._tear), atol)
+    master._atol_list = master._atol.tolist()
+    master._error_atol = master._atol.copy()
+    master._error_atol_list = master._atol_list.copy()
+    return master
+
+
+def test_float_helpers_equal_the_numpy_expressions_on_random_values():
+    """20000 random cases over 12 decades, signed values and exact ties of the largest ratio
+    (np.argmax and list.index both take the first): the same floats and indices."""
+    rng = np.random.default_rng(7)
+    master = _master()
+    n = len(master._sources)
+    for trial in range(20000):
+        scale = 10.0 ** rng.integers(-6, 6)
+        values = [rng.normal(size=n) * scale for _ in range(3)]
+        if trial % 10 == 0:
+            values[2] = values[1].copy()  # equal ratios: the first index wins
+        times = sorted(rng.uniform(0, 1, size=3))
+        if times[0] == times[1] or times[1] == times[2]:
+            continue
+        master._history.clear()
+        master._history.extend([(times[0], values[0]), (times[1], values[1])])
+        master._error_magnitude = np.abs(rng.normal(size=n)) * scale
+        expected, error = _numpy_estimate(master, times[2], values[2])
+        assert master._estimate_in_floats(times[2], values[2]) == expected
+        assert np.array_equal(master._pending_error, error)
+        x = values[0][master._tear]
+        start = np.abs(values[1][master._tear])
+        quick = master._residual_in_floats(values[2], x, start.tolist())
+        assert quick == _numpy_residual(master, values[2], x, start)
+
+
+def test_float_helpers_leave_the_odd_cases_to_numpy():
+    """None (numpy decides, with its warnings) where floats could differ: a value that is not
+    finite, a zero or overflowing scale, equal times."""
+    master = _master(atol=0.0)
+    n = len(master._sources)
+    ones = np.ones(n)
+    tear = master._tear
+    start = [0.0] * len(tear)
+    for fresh, x in [(np.full(n, np.nan), ones[tear]), (ones, np.full(len(tear), np.inf)),
+                     (ones, np.full(len(tear), np.nan)), (np.full(n, 1e308), -ones[tear] * 1e308),
+                     (np.zeros(n), np.zeros(len(tear)))]:  # the last: zero scales
+        assert master._residual_in_floats(fresh, x, start) is None
+    master._history.extend([(0.0, ones), (0.1, ones)])
+    master._error_magnitude = np.zeros(n)
+    assert master._estimate_in_floats(0.1, ones) is None  # equal times
+    assert master._estimate_in_floats(0.2, np.zeros(n)) is None  # zero scales (atol 0)
+    master._error_magnitude = np.full(n, np.nan)
+    assert master._estimate_in_floats(0.2, ones) is None
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # none of this warns on the float path
+        master._atol_list = [1e-6] * len(tear)
+        assert master._residual_in_floats(ones, ones[tear], start) == 0.0
+    assert math.isnan(_numpy_estimate(master, 0.2, ones)[0][0])  # what numpy gives instead
