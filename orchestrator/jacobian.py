@@ -145,6 +145,16 @@ def parse_step_jacobian(tool: ElementTree.Element, variables: Mapping[str, Varia
     return StepJacobian(tuple(derivatives), tuple(independent))
 
 
+def _rows_index(indices: np.ndarray) -> np.ndarray | slice:
+    """Row indices as the slice of the same rows if they are consecutive and ascending: a[k0:k1]
+    reads and assigns the rows a[ks] does, several times faster on a 2-d array (a slice read is
+    a view: the callers copy it where it must be one)."""
+    indices = np.asarray(indices, dtype=int)
+    if len(indices) and np.array_equal(indices, np.arange(indices[0], indices[0] + len(indices))):
+        return slice(int(indices[0]), int(indices[0]) + len(indices))
+    return indices
+
+
 class _SlaveBlock:
     """One slave's part: its connected outputs x connected inputs, and where values come from."""
 
@@ -179,6 +189,12 @@ class _SlaveBlock:
         self._rows = np.array([a for a, _ in self._targets], dtype=int)
         self._cols = np.array([b for _, b in self._targets], dtype=int)
         self._all_finite = np.ones(len(self._targets), dtype=bool).tobytes()
+        # flat positions in the (C-ordered) block: put() sets what block[rows, cols] = sets
+        self._flat = self._rows * shape[1] + self._cols
+        nonzero = self.constant != 0
+        nonzero[self._rows, self._cols] = True
+        self._nonzero = nonzero.tobytes()
+        """(block != 0).tobytes() of a block whose values read are all finite and non-zero."""
 
     @property
     def declares(self) -> bool:
@@ -207,6 +223,21 @@ class _SlaveBlock:
         if self._targets:
             block[self._rows, self._cols] = np.where(finite, read, 0.0)
         return block, finite.tobytes()
+
+    def read(self, values: Sequence[float] | None) -> tuple[np.ndarray, bytes | None, bytes]:
+        """`matrix_and_finite`, and the block's pattern of non-zero entries as bytes
+        ((block != 0).tobytes()). A list of finite, non-zero floats (what the master reads)
+        takes a shorter way to the same block: it is assigned as it is (the same float64
+        values np.array gives), a finite Python sum tells that every value is finite, and
+        the pattern is then the one worked out at construction."""
+        if type(values) is list and self._targets and len(values) == len(self._targets) and \
+                all(type(v) is float for v in values):
+            if math.isfinite(sum(values)) and 0.0 not in values:
+                block = self.constant.copy()
+                block.put(self._flat, values)
+                return block, self._all_finite, self._nonzero
+        block, finite = self.matrix_and_finite(values)
+        return block, finite, (block != 0).tobytes()
 
     def unknown(self, values: Sequence[float] | None) -> np.ndarray:
         mask = ~self.known
@@ -258,10 +289,12 @@ class InterfaceJacobian:
                 else:
                     fresh_rows.append(b)
                     fresh_sources.append(int(k))
-            fresh = (np.array(fresh_rows, dtype=int), np.array(fresh_sources, dtype=int))
+            fresh = (_rows_index(np.array(fresh_rows, dtype=int)),
+                     _rows_index(np.array(fresh_sources, dtype=int)), len(fresh_rows))
             template.flags.writeable = False  # `assemble` uses it as it is where it can
             self._template_patterns[j] = (template != 0).tobytes()
-            self._plans.append((j, block, ks, template, fresh))
+            self._plans.append((j, block, _rows_index(ks), len(ks), template, fresh))
+        self._tear_rows = _rows_index(self.tear)
         self._complete: dict[tuple, bool] = {}
 
     @classmethod
@@ -295,9 +328,9 @@ class InterfaceJacobian:
         """
         total = np.zeros((self.n_sources, len(self.tear)))
         pattern = []
-        for j, block, ks, template, fresh in self._plans:
-            rows, sources = fresh
-            if len(rows):
+        for j, block, ks, outputs, template, fresh in self._plans:
+            rows, sources, count = fresh
+            if count:
                 d_in = template.copy()
                 d_in[rows] = total[sources]  # copies: the rows as assemble_full sets them
                 d_in_pattern = (d_in != 0).tobytes()
@@ -305,19 +338,21 @@ class InterfaceJacobian:
                 d_in = template  # read only below
                 d_in_pattern = self._template_patterns[j]
             if block is None:
-                block_values = np.zeros((len(ks), len(d_in)))
+                block_values = np.zeros((outputs, len(d_in)))
                 finite: bytes | None = None
+                nonzero = (block_values != 0).tobytes()
             else:
-                block_values, finite = block.matrix_and_finite(values[j])
+                block_values, finite, nonzero = block.read(values[j])
             total[ks] = block_values @ d_in
-            pattern.append((d_in_pattern, (block_values != 0).tobytes(), finite))
+            pattern.append((d_in_pattern, nonzero, finite))
         key = tuple(pattern)
         complete = self._complete.get(key)
         if complete is None:
             complete = self.assemble_full(values)[1]
             if len(self._complete) < 64:
                 self._complete[key] = complete
-        return total[self.tear], complete
+        tear = self._tear_rows
+        return (total[tear].copy() if type(tear) is slice else total[tear]), complete
 
     def assemble_full(self, values: Sequence[Sequence[float] | None]
                       ) -> tuple[np.ndarray, bool]:

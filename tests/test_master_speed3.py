@@ -158,3 +158,37 @@ def test_float_helpers_leave_the_odd_cases_to_numpy():
         master._atol_list = [1e-6] * len(tear)
         assert master._residual_in_floats(ones, ones[tear], start) == 0.0
     assert math.isnan(_numpy_estimate(master, 0.2, ones)[0][0])  # what numpy gives instead
+
+
+@pytest.mark.parametrize("scheme", ["gauss-seidel", "jacobi"])
+def test_jacobian_blocks_read_from_float_lists_as_from_arrays(scheme):
+    """`_SlaveBlock.read` on lists of Python floats (what get_real gives: its short way) and
+    on numpy floats (the way through `matrix_and_finite`): the same block, finiteness and
+    pattern bytes; `assemble` (slices, put) equals `assemble_full` bit for bit, with exact
+    zeros, signed zeros, NaN and inf among the values."""
+    master = Master(list(linear_pair()), LOOP, StepControl(max_step=0.01),
+                    CouplingSettings(acceleration="newton", scheme=scheme))
+    jacobian = master._jacobian
+    rng = np.random.default_rng(11)
+    short = 0
+    for trial in range(300):
+        values = [rng.normal(size=len(jacobian.value_refs(j))).tolist() for j in range(2)]
+        if trial % 4 == 1:
+            values[0][0] = 0.0 if trial % 8 == 1 else -0.0
+        if trial % 4 == 2:
+            values[1][-1] = [math.nan, math.inf, -math.inf][trial % 3]
+        for j, block in enumerate(jacobian.blocks):
+            assert block is not None
+            one = block.read(values[j])
+            two = block.read([np.float64(v) for v in values[j]])  # not floats: the long way
+            matrix, finite = block.matrix_and_finite(values[j])
+            assert np.array_equal(one[0], matrix) and np.array_equal(two[0], matrix)
+            assert one[1] == two[1] == finite
+            assert one[2] == two[2] == (matrix != 0).tobytes()
+            short += all(v and math.isfinite(v) for v in values[j])
+        fast, complete = jacobian.assemble(values)
+        full, full_complete = jacobian.assemble_full(values)
+        assert np.array_equal(fast, full) and complete == full_complete
+        assert fast.base is None  # a matrix of its own, not a view of the assembly's rows
+    assert short > 300  # the short way was taken
+    assert len(jacobian._complete) <= 6  # one entry per pattern, whichever way it was read
