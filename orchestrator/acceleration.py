@@ -39,6 +39,13 @@ try:
     _GUFUNCS = _umath_linalg
 except (ImportError, AttributeError):  # pragma: no cover - another numpy: its wrappers then
     pass
+_ERROR_STATE: Any = None  # numpy's error-state context variable and its maker (np.errstate's)
+try:
+    from numpy._core._ufunc_config import _extobj_contextvar, _make_extobj
+
+    _ERROR_STATE = (_extobj_contextvar, _make_extobj)
+except (ImportError, AttributeError):  # pragma: no cover - another numpy: np.errstate then
+    pass
 _EPS = float(np.finfo(float).eps)
 _QUICK_ROWS = 8
 """Up to this many unknowns the IQN-ILS filter's decisions are worked out in Python floats."""
@@ -55,10 +62,20 @@ def least_squares(v: np.ndarray, b: np.ndarray) -> np.ndarray:
     if _GUFUNCS is None or v.dtype != np.float64 or b.dtype != np.float64:
         return np.linalg.lstsq(v, b, rcond=None)[0]
     m, n = v.shape
-    with np.errstate(call=_LSTSQ_ERROR, invalid="call", over="ignore",
-                     divide="ignore", under="ignore"):
-        x = _GUFUNCS.lstsq(v, b[:, np.newaxis], _EPS * max(n, m),
-                                signature="ddd->ddid")[0]
+    if _ERROR_STATE is None:
+        with np.errstate(call=_LSTSQ_ERROR, invalid="call", over="ignore",
+                         divide="ignore", under="ignore"):
+            x = _GUFUNCS.lstsq(v, b[:, np.newaxis], _EPS * max(n, m),
+                               signature="ddd->ddid")[0]
+        return x[:, 0]
+    # what np.errstate(...) does on entry and exit, without its Python object (1.9 -> 0.5 us)
+    variable, make = _ERROR_STATE
+    token = variable.set(make(call=_LSTSQ_ERROR, invalid="call", over="ignore",
+                              divide="ignore", under="ignore"))
+    try:
+        x = _GUFUNCS.lstsq(v, b[:, np.newaxis], _EPS * max(n, m), signature="ddd->ddid")[0]
+    finally:
+        variable.reset(token)
     return x[:, 0]
 
 
@@ -68,9 +85,17 @@ def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if _GUFUNCS is None or a.dtype != np.float64 or b.dtype != np.float64 or \
             a.ndim != 2 or b.ndim != 1 or a.shape[0] != a.shape[1]:
         return np.linalg.solve(a, b)
-    with np.errstate(call=_SINGULAR_ERROR, invalid="call", over="ignore",
-                     divide="ignore", under="ignore"):
+    if _ERROR_STATE is None:
+        with np.errstate(call=_SINGULAR_ERROR, invalid="call", over="ignore",
+                         divide="ignore", under="ignore"):
+            return _GUFUNCS.solve1(a, b, signature="dd->d")
+    variable, make = _ERROR_STATE  # np.errstate's entry and exit (see least_squares)
+    token = variable.set(make(call=_SINGULAR_ERROR, invalid="call", over="ignore",
+                              divide="ignore", under="ignore"))
+    try:
         return _GUFUNCS.solve1(a, b, signature="dd->d")
+    finally:
+        variable.reset(token)
 
 
 @functools.lru_cache(maxsize=8)
@@ -399,6 +424,19 @@ def make_accelerator(name: str, initial_relaxation: float, reuse_steps: int):
     raise ValueError(f"unknown acceleration {name!r}")
 
 
+_FLOAT_LENGTH = 32
+"""Up to this many values per vector `extrapolate` works in Python floats."""
+
+
+def _float_vectors(*vectors: Any) -> bool:
+    """True if every one is a 1-d float64 array of the same length, at most _FLOAT_LENGTH."""
+    first = vectors[0]
+    if type(first) is not np.ndarray or first.ndim != 1 or len(first) > _FLOAT_LENGTH:
+        return False
+    return all(type(v) is np.ndarray and v.dtype == np.float64 and v.shape == first.shape
+               for v in vectors)
+
+
 def extrapolate(times: Sequence[float], values: Sequence[np.ndarray], time: float,
                 order: int) -> np.ndarray:
     """Polynomial (Lagrange) extrapolation of `values` at `times` to `time`.
@@ -414,6 +452,14 @@ def extrapolate(times: Sequence[float], values: Sequence[np.ndarray], time: floa
         w0 = (time - t1) / (t0 - t1) * ((time - t2) / (t0 - t2))
         w1 = (time - t0) / (t1 - t0) * ((time - t2) / (t1 - t2))
         w2 = (time - t0) / (t2 - t0) * ((time - t1) / (t2 - t1))
+        if _float_vectors(y0, y1, y2) and type(w0) is type(w1) is type(w2) is float:
+            # a few values: the same IEEE operations in Python floats, element by element
+            # (numpy's calls cost more than the arithmetic); a result that is not finite is
+            # worked out again below, with numpy's warnings
+            result = [0.0 + w0 * a + w1 * b + w2 * c
+                      for a, b, c in zip(y0.tolist(), y1.tolist(), y2.tolist(), strict=True)]
+            if math.isfinite(sum(result)):
+                return np.array(result)
         return (0.0 + w0 * np.asarray(y0, dtype=float) + w1 * np.asarray(y1, dtype=float)
                 + w2 * np.asarray(y2, dtype=float))
     result: np.ndarray | None = None
