@@ -424,19 +424,6 @@ def make_accelerator(name: str, initial_relaxation: float, reuse_steps: int):
     raise ValueError(f"unknown acceleration {name!r}")
 
 
-_FLOAT_LENGTH = 32
-"""Up to this many values per vector `extrapolate` works in Python floats."""
-
-
-def _float_vectors(*vectors: Any) -> bool:
-    """True if every one is a 1-d float64 array of the same length, at most _FLOAT_LENGTH."""
-    first = vectors[0]
-    if type(first) is not np.ndarray or first.ndim != 1 or len(first) > _FLOAT_LENGTH:
-        return False
-    return all(type(v) is np.ndarray and v.dtype == np.float64 and v.shape == first.shape
-               for v in vectors)
-
-
 def extrapolate(times: Sequence[float], values: Sequence[np.ndarray], time: float,
                 order: int) -> np.ndarray:
     """Polynomial (Lagrange) extrapolation of `values` at `times` to `time`.
@@ -452,14 +439,6 @@ def extrapolate(times: Sequence[float], values: Sequence[np.ndarray], time: floa
         w0 = (time - t1) / (t0 - t1) * ((time - t2) / (t0 - t2))
         w1 = (time - t0) / (t1 - t0) * ((time - t2) / (t1 - t2))
         w2 = (time - t0) / (t2 - t0) * ((time - t1) / (t2 - t1))
-        if _float_vectors(y0, y1, y2) and type(w0) is type(w1) is type(w2) is float:
-            # a few values: the same IEEE operations in Python floats, element by element
-            # (numpy's calls cost more than the arithmetic); a result that is not finite is
-            # worked out again below, with numpy's warnings
-            result = [0.0 + w0 * a + w1 * b + w2 * c
-                      for a, b, c in zip(y0.tolist(), y1.tolist(), y2.tolist(), strict=True)]
-            if math.isfinite(sum(result)):
-                return np.array(result)
         return (0.0 + w0 * np.asarray(y0, dtype=float) + w1 * np.asarray(y1, dtype=float)
                 + w2 * np.asarray(y2, dtype=float))
     result: np.ndarray | None = None

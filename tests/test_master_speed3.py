@@ -193,34 +193,3 @@ def test_jacobian_blocks_read_from_float_lists_as_from_arrays(scheme):
     assert short > 300  # the short way was taken
     assert len(jacobian._complete) <= 6  # one entry per pattern, whichever way it was read
 
-
-def _extrapolate_numpy(times, values, time):
-    """`extrapolate`'s three-point numpy expression (before its float path)."""
-    (t0, t1, t2), (y0, y1, y2) = times, values
-    w0 = (time - t1) / (t0 - t1) * ((time - t2) / (t0 - t2))
-    w1 = (time - t0) / (t1 - t0) * ((time - t2) / (t1 - t2))
-    w2 = (time - t0) / (t2 - t0) * ((time - t1) / (t2 - t1))
-    return 0.0 + w0 * y0 + w1 * y1 + w2 * y2
-
-
-def test_extrapolation_in_floats_equals_numpy_bit_for_bit():
-    """The float path of the three-point extrapolation against numpy's expression: random
-    values over 12 decades with signed zeros (0.0 + -0.0 is 0.0 on both), byte for byte; an
-    overflowing one is left to numpy (inf, with numpy's warning)."""
-    from railcosim_orchestrator.acceleration import extrapolate
-
-    rng = np.random.default_rng(5)
-    for trial in range(3000):
-        times = sorted(rng.uniform(-1, 1, size=3).tolist())
-        ys = [rng.normal(size=8) * 10.0 ** rng.integers(-6, 6) for _ in range(3)]
-        if trial % 7 == 0:
-            for y in ys:
-                y[:3] = [0.0, -0.0, -0.0]
-        time = times[2] + float(rng.uniform(0, 0.5))
-        fast = extrapolate(times, ys, time, 2)
-        slow = _extrapolate_numpy(times, ys, time)
-        assert fast.dtype == slow.dtype and fast.tobytes() == slow.tobytes()
-    huge = [np.full(4, 1e308), np.full(4, -1e308), np.full(4, 1e308)]
-    with pytest.warns(RuntimeWarning, match="overflow"):
-        result = extrapolate([0.0, 1.0, 2.0], huge, 3.0, 2)
-    assert np.isinf(result).all()
