@@ -39,6 +39,7 @@ from . import (
     teardown,  # noqa: F401  (registers the pythonfmu teardown workaround)
 )
 from .errors import CouplingError, FmuCallError
+from .interrupts import enter_call, leave_call
 from .settings import INPUT_MODES
 from .slave import Capabilities, VariableInfo
 
@@ -397,7 +398,19 @@ class FmuSlave:
             except Exception:  # noqa: S110 - fmpy's path raises (or not) as it always did
                 pass
             else:
-                self._direct_call("fmi2SetReal", direct["fmi2SetReal"], refs, count, array)
+                # `_direct_call`, written out (the master's hottest calls: about 0.3 us each)
+                enter_call()
+                try:
+                    status = direct["fmi2SetReal"](self._component, refs, count, array)
+                    if status > fmi2Warning:
+                        raise FMICallException(function="fmi2SetReal", status=status)
+                except FMICallException as error:
+                    raise FmuCallError(f"FMU '{self.name}': {error}") from error
+                except Exception as error:
+                    raise FmuCallError(f"FMU '{self.name}': fmi2SetReal failed: {error}"
+                                       ) from error
+                finally:
+                    leave_call()
                 return
         self._call("fmi2SetReal", self._fmu.setReal, vrs, values)
 
@@ -410,7 +423,18 @@ class FmuSlave:
             except Exception:  # noqa: S110 - fmpy's path raises as it always did
                 pass
             else:
-                self._direct_call("fmi2GetReal", direct["fmi2GetReal"], refs, count, array)
+                enter_call()  # `_direct_call`, written out (see set_real)
+                try:
+                    status = direct["fmi2GetReal"](self._component, refs, count, array)
+                    if status > fmi2Warning:
+                        raise FMICallException(function="fmi2GetReal", status=status)
+                except FMICallException as error:
+                    raise FmuCallError(f"FMU '{self.name}': {error}") from error
+                except Exception as error:
+                    raise FmuCallError(f"FMU '{self.name}': fmi2GetReal failed: {error}"
+                                       ) from error
+                finally:
+                    leave_call()
                 return array[:]
         return self._call("fmi2GetReal", self._fmu.getReal, vrs)
 
@@ -435,7 +459,7 @@ class FmuSlave:
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         direct = self._direct
-        interrupts.enter_call()
+        enter_call()
         try:
             if direct is None:
                 self._fmu.doStep(currentCommunicationPoint=current_time,
@@ -454,7 +478,7 @@ class FmuSlave:
             raise FmuCallError(f"FMU '{self.name}' at t = {current_time:.9g} s, step "
                                f"{step_size:.3e} s: {error}") from error
         finally:
-            interrupts.leave_call()
+            leave_call()
         return True
 
     def get_state(self) -> Any:
