@@ -13,7 +13,7 @@ import shutil
 import tempfile
 import zipfile
 from collections.abc import Mapping, Sequence
-from ctypes import addressof, byref, c_char
+from ctypes import addressof, byref, c_char, c_int, c_size_t, c_void_p
 from pathlib import Path
 from typing import Any
 from xml.etree import ElementTree
@@ -271,8 +271,10 @@ class FmuSlave:
         self._freed = False
         self._component = self._fmu.component
         self._direct = self._direct_functions()
-        # value references -> (their ctypes array, count, a ctypes array for the values)
-        self._real_buffers: dict[tuple[int, ...], tuple[Any, int, Any]] = {}
+        self._bare = self._bare_functions() if self._direct is not None else None
+        # value references -> (their ctypes array, count, a ctypes array for the values, the
+        # count as a c_size_t)
+        self._real_buffers: dict[tuple[int, ...], tuple[Any, int, Any, Any]] = {}
 
     def _direct_functions(self) -> dict[str, Any] | None:
         """fmpy's ctypes functions of the hot calls, for calling them directly with arrays
@@ -288,7 +290,30 @@ class FmuSlave:
             return None
         return {name: functions[name] for name in names}
 
-    def _real_buffer(self, vrs: Sequence[int]) -> tuple[Any, int, Any] | None:
+    def _bare_functions(self) -> tuple[Any, ...] | None:
+        """(fmi2SetReal, fmi2GetReal, fmi2SetFMUstate, the component as a c_void_p,
+        fmi2GetFMUstate, fmi2FreeFMUstate): ctypes
+        pointers of their own to the library's functions, without argtypes (restype
+        fmi2Status, a C int). Called only with arguments of exactly the C types (the
+        component pointer, the buffers' value-reference and value arrays, a c_size_t count,
+        an fmi2FMUstate or a reference to one), which ctypes then passes as they are
+        instead of converting each through argtypes: about 0.5-0.7 us less per call. None
+        (fmpy's functions) if the library cannot give them."""
+        dll = getattr(self._fmu, "dll", None)
+        if dll is None:
+            return None
+        try:
+            functions = [dll[name] for name in ("fmi2SetReal", "fmi2GetReal", "fmi2SetFMUstate",
+                                                "fmi2GetFMUstate", "fmi2FreeFMUstate")]
+        except (AttributeError, TypeError):  # pragma: no cover - fmpy checked they exist
+            return None
+        for function in functions:  # new pointer objects: fmpy's own keep their argtypes
+            function.argtypes = None
+            function.restype = c_int
+        return (functions[0], functions[1], functions[2], c_void_p(self._component),
+                functions[3], functions[4])
+
+    def _real_buffer(self, vrs: Sequence[int]) -> tuple[Any, int, Any, Any] | None:
         """The preallocated arrays for the value references `vrs`, or None (fmpy's path)."""
         key = tuple(vrs)
         buffer = self._real_buffers.get(key)
@@ -296,16 +321,18 @@ class FmuSlave:
             if len(self._real_buffers) >= _BUFFER_LIMIT:
                 return None
             count = len(key)
-            buffer = ((fmi2ValueReference * count)(*key), count, (fmi2Real * count)())
+            buffer = ((fmi2ValueReference * count)(*key), count, (fmi2Real * count)(),
+                      c_size_t(count))
             self._real_buffers[key] = buffer
         return buffer
 
-    def _direct_call(self, what: str, function: Any, *args: Any) -> int:
+    def _direct_call(self, what: str, function: Any, *args: Any, component: Any = None) -> int:
         """`function`(component, *args) as fmpy calls it: a status above fmi2Warning is an
-        FMICallException, and every error an FmuCallError worded as `_call` words it."""
+        FMICallException, and every error an FmuCallError worded as `_call` words it.
+        `component`: the instance as the function takes it (default fmpy's, an int)."""
         interrupts.enter_call()
         try:
-            status = function(self._component, *args)
+            status = function(self._component if component is None else component, *args)
             if status > fmi2Warning:
                 raise FMICallException(function=what, status=status)
             return status
@@ -391,7 +418,7 @@ class FmuSlave:
             try:
                 # the master's lists are known: one dict look-up (`_real_buffer` makes them)
                 buffer = self._real_buffers.get(tuple(vrs)) or self._real_buffer(vrs)
-                refs, count, array = buffer  # type: ignore[misc]
+                refs, count, array, size = buffer  # type: ignore[misc]
                 if len(values) != count:
                     raise ValueError("not one value per value reference")
                 array[:] = values
@@ -401,7 +428,11 @@ class FmuSlave:
                 # `_direct_call`, written out (the master's hottest calls: about 0.3 us each)
                 enter_call()
                 try:
-                    status = direct["fmi2SetReal"](self._component, refs, count, array)
+                    bare = self._bare
+                    if bare is None:
+                        status = direct["fmi2SetReal"](self._component, refs, count, array)
+                    else:
+                        status = bare[0](bare[3], refs, size, array)
                     if status > fmi2Warning:
                         raise FMICallException(function="fmi2SetReal", status=status)
                 except FMICallException as error:
@@ -419,13 +450,17 @@ class FmuSlave:
         if direct is not None:
             try:
                 buffer = self._real_buffers.get(tuple(vrs)) or self._real_buffer(vrs)
-                refs, count, array = buffer  # type: ignore[misc]
+                refs, count, array, size = buffer  # type: ignore[misc]
             except Exception:  # noqa: S110 - fmpy's path raises as it always did
                 pass
             else:
                 enter_call()  # `_direct_call`, written out (see set_real)
                 try:
-                    status = direct["fmi2GetReal"](self._component, refs, count, array)
+                    bare = self._bare
+                    if bare is None:
+                        status = direct["fmi2GetReal"](self._component, refs, count, array)
+                    else:
+                        status = bare[1](bare[3], refs, size, array)
                     if status > fmi2Warning:
                         raise FMICallException(function="fmi2GetReal", status=status)
                 except FMICallException as error:
@@ -487,7 +522,11 @@ class FmuSlave:
             return self._call("fmi2GetFMUstate", self._fmu.getFMUstate)
         state = fmi2FMUstate()  # NULL: a new state (FMI 2.0 allows passing an old one to be
         # overwritten, but pythonfmu 0.7 then drops the old one without freeing it)
-        self._direct_call("fmi2GetFMUstate", direct["fmi2GetFMUstate"], byref(state))
+        bare = self._bare
+        if bare is None:
+            self._direct_call("fmi2GetFMUstate", direct["fmi2GetFMUstate"], byref(state))
+        else:
+            self._direct_call("fmi2GetFMUstate", bare[4], byref(state), component=bare[3])
         return state
 
     def set_state(self, state: Any) -> None:
@@ -495,14 +534,22 @@ class FmuSlave:
         if direct is None:
             self._call("fmi2SetFMUstate", self._fmu.setFMUstate, state)
         else:
-            self._direct_call("fmi2SetFMUstate", direct["fmi2SetFMUstate"], state)
+            bare = self._bare
+            if bare is not None and type(state) is fmi2FMUstate:  # the C type bare needs
+                self._direct_call("fmi2SetFMUstate", bare[2], state, component=bare[3])
+            else:
+                self._direct_call("fmi2SetFMUstate", direct["fmi2SetFMUstate"], state)
 
     def free_state(self, state: Any) -> None:
         direct = self._direct
         if direct is None:
             self._call("fmi2FreeFMUstate", self._fmu.freeFMUstate, state)
         else:
-            self._direct_call("fmi2FreeFMUstate", direct["fmi2FreeFMUstate"], byref(state))
+            bare = self._bare
+            if bare is not None and type(state) is fmi2FMUstate:
+                self._direct_call("fmi2FreeFMUstate", bare[5], byref(state), component=bare[3])
+            else:
+                self._direct_call("fmi2FreeFMUstate", direct["fmi2FreeFMUstate"], byref(state))
 
     def terminate(self) -> None:
         # a held signal waits: the master terminates and frees all slaves in one go
