@@ -363,7 +363,8 @@ class JacobianIQN(IQNILS):
 
     def set_jacobian(self, jacobian: np.ndarray | None, complete: bool = False) -> None:
         """The prior d G / d x for this step (scaled variables), or None."""
-        if jacobian is None or not np.isfinite(jacobian).all():
+        # (logical_and.reduce: what .all() reduces with, without its Python layer)
+        if jacobian is None or not np.logical_and.reduce(np.isfinite(jacobian), axis=None):
             self._prior = None
             return
         self._prior = np.asarray(jacobian, dtype=float) - _identity(len(jacobian))

@@ -10,6 +10,7 @@ process killed) only the CSV files remain.
 from __future__ import annotations
 
 import csv
+import operator
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
@@ -21,12 +22,14 @@ import numpy as np
 from .master import StepStats
 
 STEP_FIELDS = [f.name for f in fields(StepStats)]
+_FIELD_VALUES = operator.attrgetter(*STEP_FIELDS)
 
 
 def _row(stats: StepStats) -> tuple:
     """The fields of `stats` in STEP_FIELDS order: dataclasses.astuple without its deep copy
-    (every field is an int or a float; astuple cost about 9 us per step)."""
-    return tuple([getattr(stats, name) for name in STEP_FIELDS])
+    (every field is an int or a float; astuple cost about 9 us per step), by one attrgetter
+    (a tuple of the same values as getattr field by field)."""
+    return _FIELD_VALUES(stats)
 
 
 @dataclass

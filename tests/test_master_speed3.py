@@ -193,3 +193,27 @@ def test_jacobian_blocks_read_from_float_lists_as_from_arrays(scheme):
     assert short > 300  # the short way was taken
     assert len(jacobian._complete) <= 6  # one entry per pattern, whichever way it was read
 
+
+
+def test_step_statistics_made_and_read_quickly_are_the_dataclass():
+    """`master._step_stats` gives the object StepStats(...) gives (==, hash, repr, pickle,
+    frozen), and `recording._row` the fields getattr reads, in STEP_FIELDS order."""
+    import dataclasses
+    import pickle
+
+    from railcosim_orchestrator.master import StepStats, _step_stats
+    from railcosim_orchestrator.recording import STEP_FIELDS, _row
+
+    values = (7, 0.123, 1e-3, 2, 5, 0.25, 1, 1, 0.5, 3, 0)
+    quick, plain = _step_stats(*values), StepStats(*values)
+    assert type(quick) is StepStats and quick == plain and hash(quick) == hash(plain)
+    assert dataclasses.astuple(quick) == dataclasses.astuple(plain) == values
+    assert repr(quick) == repr(plain)
+    assert pickle.loads(pickle.dumps(quick)) == plain
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        quick.step = 8  # type: ignore[misc]
+    assert _row(quick) == tuple(getattr(plain, f) for f in STEP_FIELDS) == values
+    unknown = _step_stats(*values[:8], math.nan, -1, 0)  # NaN estimate: the first step
+    assert repr(unknown) == repr(StepStats(*values[:8], math.nan, -1, 0))
+    with pytest.raises(ValueError):
+        _step_stats(*values[:-1])  # every field must be given
