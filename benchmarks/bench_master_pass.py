@@ -22,6 +22,10 @@ It then times the master alone on the pure-Python linear pair of the tests (Newt
 at every 1 ms step, as the paper case); ``--master-only`` times only that (use ``--revision``
 to compare with another commit, e.g. the one before a change).
 
+``--paper`` times only the paper case's co-simulation loop (the project's FMUs, Newton
+'auto', ``--stop`` default 0.1 s), the orchestrator of ``--revision`` against this tree's,
+alternating in one process, results compared bit for bit.
+
 ``--coupling`` instead compares coupling strategies on the CI railway case
 (``ci-stiff-irregular``, bench_coupling_newton.py's set-up and accuracy measures against the
 tight monolithic reference) and on a train (``--wheels``, bench_train_wheels.py's case):
@@ -167,6 +171,64 @@ def master_overhead(revision: str, repeats: int, stop: float) -> None:
               f"{passes / steps:.3f} passes per step; results bit-identical (old at {revision})")
         for name in variants:
             print(f"  {name}: {best[name] / steps * 1e6:.1f} us per step (best of {repeats})")
+
+
+def paper_loop(revision: str, repeats: int, stop: float) -> None:
+    """The paper case (bench_speed.py's `paper`: Newton 'auto', the project's FMUs built into
+    a temporary folder) run by the orchestrator of `revision` and by this tree's, alternating
+    in one process; the co-simulation loop alone is timed (run_master, from the end of the
+    initialisation), each figure the best of the repeats; results and step statistics are
+    compared bit for bit."""
+    import dataclasses
+
+    import numpy as np
+    from railcosim_orchestrator import api
+    from railcosim_orchestrator.case import load_case
+
+    sys.path.insert(0, str(ROOT / "benchmarks"))
+    import bench_speed
+
+    with tempfile.TemporaryDirectory(prefix="bench_master_pass_") as temp:
+        folder = Path(temp)
+        _old_package(revision, folder, "orchestrator", "railcosim_orchestrator_old")
+        old_api = importlib.import_module("railcosim_orchestrator_old.api")
+        old_case = importlib.import_module("railcosim_orchestrator_old.case")
+        old_teardown = importlib.import_module("railcosim_orchestrator_old.teardown")
+        atexit.unregister(old_teardown.finalize_loaded_pythonfmu)
+        case_file = bench_speed._case_file(folder, "paper")
+        variants = {"old": (old_api, old_case), "new": (api, importlib.import_module(
+            "railcosim_orchestrator.case"))}
+        best = {name: float("inf") for name in variants}
+        results = {}
+        loops: dict[str, float] = {}
+        for name, (a, _) in variants.items():
+            run_master = a.run_master
+
+            def timed(*args, run_master=run_master, name=name, **kwargs):
+                start = time.perf_counter()
+                try:
+                    return run_master(*args, **kwargs)
+                finally:
+                    loops[name] = time.perf_counter() - start
+
+            a.run_master = timed
+        for _ in range(repeats + 1):  # the first round warms up (numba's first load)
+            for name, (a, c) in variants.items():
+                case = dataclasses.replace(c.load_case(case_file), stop_time=stop)
+                results[name] = a.run_case(case, output_dir=None, progress=False)
+                best[name] = min(best[name], loops[name]) if _ else best[name]
+        one, two = results["old"], results["new"]
+        if not (np.array_equal(one.values, two.values) and np.array_equal(one.time, two.time)
+                and all(np.array_equal(one.steps[k], two.steps[k], equal_nan=True)
+                        for k in one.steps)):
+            raise SystemExit("old and new results differ")
+        del load_case
+        steps = len(two.time) - 1
+        print(f"paper case, {stop:g} s at 0.1 ms: {steps} steps, {two.mean_iterations:.3f} "
+              f"passes per step; results bit-identical (old at {revision})")
+        for name in variants:
+            print(f"  {name}: {best[name] / steps * 1e6:.1f} us per step (loop only, best of "
+                  f"{repeats})")
 
 
 def glue_calls(revision: str, repeats: int) -> None:
@@ -477,6 +539,8 @@ def main() -> None:
     parser.add_argument("--revision", default="3eb50f0", help="git revision of 'old'")
     parser.add_argument("--master-only", action="store_true",
                         help="only the master's own cost (the linear pair, old against new)")
+    parser.add_argument("--paper", action="store_true",
+                        help="only the paper case's loop, old against new (--stop default 0.1)")
     parser.add_argument("--coupling", action="store_true",
                         help="compare coupling strategies on the railway cases instead")
     parser.add_argument("--wheels", type=int, nargs="*", default=[16])
@@ -491,6 +555,9 @@ def main() -> None:
         return
     if args.master_only:
         master_overhead(args.revision, args.repeats, args.stop)
+        return
+    if args.paper:
+        paper_loop(args.revision, args.repeats, args.stop if args.stop != 1.0 else 0.1)
         return
     master_loop(args.revision, args.repeats, args.stop)
     master_overhead(args.revision, args.repeats, args.stop)
