@@ -230,6 +230,10 @@ class IQNILS:
         keep = self._kept_quickly(v) if v.shape[0] <= _QUICK_ROWS else None
         if keep is None:
             keep = self._kept(v)
+        if keep == list(range(v.shape[1])):
+            # every column kept: v and w as they are (made for this update, used read-only;
+            # v[:, keep] would be a copy of the same values with the same strides)
+            return v, w
         return v[:, keep], w[:, keep]
 
     def _kept(self, v: np.ndarray) -> list[int]:
