@@ -74,6 +74,7 @@ def run_master(master: Master, until: float | None = None, recorder: Recorder | 
     with tqdm(total=end_time - now, delay=2.0, disable=not progress, unit="s",
               bar_format="{l_bar}{bar}| {n:.4g}/{total:.4g} s simulated [{elapsed}<{remaining}]"
               ) as bar:
+        update = bar.update if progress else None  # (a disabled bar's update does nothing)
         while now < end_time:
             stats = master.advance(end)
             now = stats.time  # float(master.time)
@@ -81,7 +82,8 @@ def run_master(master: Master, until: float | None = None, recorder: Recorder | 
             if master.at_output_time():
                 recorder.record(stats.time, np.concatenate([master.values,
                                                             master.read_records()]))
-            bar.update(stats.step_size)
+            if update is not None:
+                update(stats.step_size)
     return recorder
 
 
