@@ -41,9 +41,10 @@ except (ImportError, AttributeError):  # pragma: no cover - another numpy: its w
     pass
 _ERROR_STATE: Any = None  # numpy's error-state context variable and its maker (np.errstate's)
 try:
-    from numpy._core._ufunc_config import _extobj_contextvar, _make_extobj
+    from numpy._core import _ufunc_config
 
-    _ERROR_STATE = (_extobj_contextvar, _make_extobj)
+    _ERROR_STATE = (_ufunc_config._extobj_contextvar,  # type: ignore[attr-defined]
+                    _ufunc_config._make_extobj)  # type: ignore[attr-defined]
 except (ImportError, AttributeError):  # pragma: no cover - another numpy: np.errstate then
     pass
 _EPS = float(np.finfo(float).eps)

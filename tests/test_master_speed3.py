@@ -217,3 +217,27 @@ def test_step_statistics_made_and_read_quickly_are_the_dataclass():
     assert repr(unknown) == repr(StepStats(*values[:8], math.nan, -1, 0))
     with pytest.raises(ValueError):
         _step_stats(*values[:-1])  # every field must be given
+
+
+def test_lapack_calls_set_and_restore_numpys_error_state():
+    """`solve` / `least_squares` set numpy's error state as np.errstate does and restore it
+    afterwards, also when the call raises (a singular matrix: LinAlgError, no warning)."""
+    from railcosim_orchestrator import acceleration
+
+    assert acceleration._ERROR_STATE is not None  # the direct path is the one tested
+    before = np.geterr()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(np.linalg.LinAlgError):
+            acceleration.solve(np.zeros((3, 3)), np.ones(3))
+        assert np.geterr() == before
+        with np.errstate(all="raise"):
+            inside = np.geterr()
+            a = np.array([[2.0, 1.0], [1.0, 3.0]])
+            assert np.array_equal(acceleration.solve(a, np.ones(2)),
+                                  np.linalg.solve(a, np.ones(2)))
+            v = np.array([[1.0, 0.0], [1.0, 1.0], [0.0, 2.0]])
+            assert np.array_equal(acceleration.least_squares(v, np.ones(3)),
+                                  np.linalg.lstsq(v, np.ones(3), rcond=None)[0])
+            assert np.geterr() == inside
+    assert np.geterr() == before
