@@ -39,6 +39,14 @@ try:
     _GUFUNCS = _umath_linalg
 except (ImportError, AttributeError):  # pragma: no cover - another numpy: its wrappers then
     pass
+_ERROR_STATE: Any = None  # numpy's error-state context variable and its maker (np.errstate's)
+try:
+    from numpy._core import _ufunc_config
+
+    _ERROR_STATE = (_ufunc_config._extobj_contextvar,  # type: ignore[attr-defined]
+                    _ufunc_config._make_extobj)  # type: ignore[attr-defined]
+except (ImportError, AttributeError):  # pragma: no cover - another numpy: np.errstate then
+    pass
 _EPS = float(np.finfo(float).eps)
 _QUICK_ROWS = 8
 """Up to this many unknowns the IQN-ILS filter's decisions are worked out in Python floats."""
@@ -55,10 +63,20 @@ def least_squares(v: np.ndarray, b: np.ndarray) -> np.ndarray:
     if _GUFUNCS is None or v.dtype != np.float64 or b.dtype != np.float64:
         return np.linalg.lstsq(v, b, rcond=None)[0]
     m, n = v.shape
-    with np.errstate(call=_LSTSQ_ERROR, invalid="call", over="ignore",
-                     divide="ignore", under="ignore"):
-        x = _GUFUNCS.lstsq(v, b[:, np.newaxis], _EPS * max(n, m),
-                                signature="ddd->ddid")[0]
+    if _ERROR_STATE is None:
+        with np.errstate(call=_LSTSQ_ERROR, invalid="call", over="ignore",
+                         divide="ignore", under="ignore"):
+            x = _GUFUNCS.lstsq(v, b[:, np.newaxis], _EPS * max(n, m),
+                               signature="ddd->ddid")[0]
+        return x[:, 0]
+    # what np.errstate(...) does on entry and exit, without its Python object (1.9 -> 0.5 us)
+    variable, make = _ERROR_STATE
+    token = variable.set(make(call=_LSTSQ_ERROR, invalid="call", over="ignore",
+                              divide="ignore", under="ignore"))
+    try:
+        x = _GUFUNCS.lstsq(v, b[:, np.newaxis], _EPS * max(n, m), signature="ddd->ddid")[0]
+    finally:
+        variable.reset(token)
     return x[:, 0]
 
 
@@ -68,9 +86,17 @@ def solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     if _GUFUNCS is None or a.dtype != np.float64 or b.dtype != np.float64 or \
             a.ndim != 2 or b.ndim != 1 or a.shape[0] != a.shape[1]:
         return np.linalg.solve(a, b)
-    with np.errstate(call=_SINGULAR_ERROR, invalid="call", over="ignore",
-                     divide="ignore", under="ignore"):
+    if _ERROR_STATE is None:
+        with np.errstate(call=_SINGULAR_ERROR, invalid="call", over="ignore",
+                         divide="ignore", under="ignore"):
+            return _GUFUNCS.solve1(a, b, signature="dd->d")
+    variable, make = _ERROR_STATE  # np.errstate's entry and exit (see least_squares)
+    token = variable.set(make(call=_SINGULAR_ERROR, invalid="call", over="ignore",
+                              divide="ignore", under="ignore"))
+    try:
         return _GUFUNCS.solve1(a, b, signature="dd->d")
+    finally:
+        variable.reset(token)
 
 
 @functools.lru_cache(maxsize=8)
@@ -205,6 +231,10 @@ class IQNILS:
         keep = self._kept_quickly(v) if v.shape[0] <= _QUICK_ROWS else None
         if keep is None:
             keep = self._kept(v)
+        if keep == list(range(v.shape[1])):
+            # every column kept: v and w as they are (made for this update, used read-only;
+            # v[:, keep] would be a copy of the same values with the same strides)
+            return v, w
         return v[:, keep], w[:, keep]
 
     def _kept(self, v: np.ndarray) -> list[int]:
@@ -338,7 +368,8 @@ class JacobianIQN(IQNILS):
 
     def set_jacobian(self, jacobian: np.ndarray | None, complete: bool = False) -> None:
         """The prior d G / d x for this step (scaled variables), or None."""
-        if jacobian is None or not np.isfinite(jacobian).all():
+        # (logical_and.reduce: what .all() reduces with, without its Python layer)
+        if jacobian is None or not np.logical_and.reduce(np.isfinite(jacobian), axis=None):
             self._prior = None
             return
         self._prior = np.asarray(jacobian, dtype=float) - _identity(len(jacobian))
