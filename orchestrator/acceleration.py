@@ -45,8 +45,12 @@ try:
 
     _ERROR_STATE = (_ufunc_config._extobj_contextvar,  # type: ignore[attr-defined]
                     _ufunc_config._make_extobj)  # type: ignore[attr-defined]
-except (ImportError, AttributeError):  # pragma: no cover - another numpy: np.errstate then
-    pass
+    # private numpy internals: tried once here with the arguments used below, so that a numpy
+    # whose internals differ takes np.errstate instead of failing in a step
+    _ERROR_STATE[1](call=None, invalid="call", over="ignore", divide="ignore",
+                    under="ignore")
+except Exception:  # noqa: BLE001 - another numpy: np.errstate then  # pragma: no cover
+    _ERROR_STATE = None
 _EPS = float(np.finfo(float).eps)
 _QUICK_ROWS = 8
 """Up to this many unknowns the IQN-ILS filter's decisions are worked out in Python floats."""
