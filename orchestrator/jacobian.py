@@ -230,7 +230,8 @@ class _SlaveBlock:
         takes a shorter way to the same block: it is assigned as it is (the same float64
         values np.array gives), a finite Python sum tells that every value is finite, and
         the pattern is then the one worked out at construction."""
-        if type(values) is list and self._targets and len(values) == len(self._targets) and \
+        if type(values) is list and self._targets and \
+                len(values) == len(self._targets) <= _QUICK_READ and \
                 all(type(v) is float for v in values):
             if math.isfinite(sum(values)) and 0.0 not in values:
                 block = self.constant.copy()
@@ -246,6 +247,11 @@ class _SlaveBlock:
                 if not math.isfinite(value):
                     mask[a, b] = True
         return mask
+
+
+_QUICK_READ = 32
+"""Most values of a block for `_SlaveBlock.read`'s shorter way (its per-value checks in Python
+cost more than numpy's array path for the larger blocks of trains)."""
 
 
 class InterfaceJacobian:

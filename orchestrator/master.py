@@ -190,7 +190,12 @@ class Master:
     _float_paths = True
     """Work the convergence test and the error estimate out in Python floats over the few
     tear variables (the same IEEE operations in the same order as on arrays; False: with
-    numpy, as before; the tests compare the two)."""
+    numpy, as before; the tests compare the two). Only up to `_FLOAT_PATH_LIMIT` tear
+    variables: beyond, numpy's vectorised code is the faster."""
+    _FLOAT_PATH_LIMIT = 8
+    """Most tear variables for the float paths: the paper's bogie has 4; a 16-wheel train's
+    32 took 4.1-4.3 ms per step with them against 2.7-3.3 ms with numpy (100-bay modal track,
+    bench_train_wheels.py's case, 1,500 steps, alternating runs)."""
 
     def __init__(
         self,
@@ -591,7 +596,8 @@ class Master:
         x_size: np.ndarray | None = first_size  # |x| of the first pass, then None: anew
         image_size: np.ndarray | None
         # |x(t)| as floats for `_residual_in_floats` (None: the arrays' test)
-        start_list = start.tolist() if self._float_paths and len(tear) else None
+        start_list = (start.tolist() if self._float_paths and
+                      0 < len(tear) <= self._FLOAT_PATH_LIMIT else None)
         weights = None
         acc = self.accelerator
         acc.start_step()
@@ -843,7 +849,8 @@ class Master:
         (`railcosim_orchestrator.schedule`) over the tear variables, and the index (in
         `interface_names`) of the variable that sets it. NaN if there is neither a defect nor
         two accepted points before the step."""
-        if defect is None and len(self._history) >= 2 and self._float_paths:
+        if defect is None and len(self._history) >= 2 and self._float_paths and \
+                len(self._tear_list) <= self._FLOAT_PATH_LIMIT:
             quick = self._estimate_in_floats(t_end, values)
             if quick is not None:
                 return quick
