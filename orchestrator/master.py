@@ -193,9 +193,9 @@ class Master:
     numpy, as before; the tests compare the two). Only up to `_FLOAT_PATH_LIMIT` tear
     variables: beyond, numpy's vectorised code is the faster."""
     _FLOAT_PATH_LIMIT = 8
-    """Most tear variables for the float paths: the paper's bogie has 4; a 16-wheel train's
-    32 took 4.1-4.3 ms per step with them against 2.7-3.3 ms with numpy (100-bay modal track,
-    bench_train_wheels.py's case, 1,500 steps, alternating runs)."""
+    """Most tear variables for the float paths: the paper's bogie has 4; at a 16-wheel train's
+    32 the float convergence test costs 24 us per pass against ~9-13 us for the numpy
+    expression at any of these sizes (micro-benchmarks, integrator, session 8)."""
 
     def __init__(
         self,

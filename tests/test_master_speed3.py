@@ -241,3 +241,37 @@ def test_lapack_calls_set_and_restore_numpys_error_state():
                                   np.linalg.lstsq(v, np.ones(3), rcond=None)[0])
             assert np.geterr() == inside
     assert np.geterr() == before
+
+
+@pytest.mark.parametrize("schedule", ["1 ms from 0.1 s", "iqn-ils"])
+def test_size_limits_choose_the_numpy_paths_with_the_same_iterates(monkeypatch, schedule):
+    """Beyond `Master._FLOAT_PATH_LIMIT` tear variables and `jacobian._QUICK_READ` Jacobian
+    values the numpy code runs (faster there); the linear pair (2 tear variables) is run with
+    both limits as shipped (the float paths and the short read run) and with both limits below
+    its size (they do not), every iterate equal with ==."""
+    from railcosim_orchestrator import jacobian
+
+    calls = {"floats": 0, "arrays": 0}
+    residual, matrix = Master._residual_in_floats, jacobian._SlaveBlock.matrix_and_finite
+
+    def counted_residual(self, *args):
+        calls["floats"] += 1
+        return residual(self, *args)
+
+    def counted_matrix(self, *args):
+        calls["arrays"] += 1
+        return matrix(self, *args)
+
+    monkeypatch.setattr(Master, "_residual_in_floats", counted_residual)
+    monkeypatch.setattr(jacobian._SlaveBlock, "matrix_and_finite", counted_matrix)
+    shipped = _run(True, monkeypatch, **SCHEDULES[schedule])
+    as_shipped = dict(calls)
+    calls.update(floats=0, arrays=0)
+    monkeypatch.setattr(Master, "_FLOAT_PATH_LIMIT", 1)
+    monkeypatch.setattr(jacobian, "_QUICK_READ", 0)
+    limited = _run(True, monkeypatch, **SCHEDULES[schedule])
+    _same(shipped, limited)
+    assert as_shipped["floats"] > 20 and calls["floats"] == 0
+    if schedule != "iqn-ils":  # Newton: the step Jacobians are read and assembled
+        # shipped: the short read for all but the first reads (zeros before the first step)
+        assert calls["arrays"] > 20 and as_shipped["arrays"] < calls["arrays"] / 10
