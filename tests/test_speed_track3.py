@@ -201,3 +201,49 @@ def test_first_pass_kernel_equals_the_step_kernel_and_the_numpy_assembly(ci_trac
         for a, b in ((got[4][:2], rail_z), (got[4][2:], rail_vz)):
             assert np.max(np.abs(a - b)) <= 1e-15 * np.max(np.abs(b))
         state, _ = track.step(state, x, force, h)
+
+
+@pytest.mark.parametrize("contacts", [3, 4, 16])
+def test_first_pass_kernel_for_more_contacts(ci_track, monkeypatch, contacts):
+    """The compiled first pass for trains (review of session 8): at 3 and 4 contacts with its
+    Jacobian (the fused form MovingLoadTrack.step uses up to _FUSED_JACOBIAN_CONTACTS), at 16
+    without (as a 16-wheel train runs it), against the step kernel followed by the numpy
+    assembly, from the state of a 2-contact run after two steps (the modal state does not
+    depend on the number of contacts): the state arrays and the compliance bit for bit;
+    rail_z and rail_vz within 1e-15 of their size (G F summed in order where numpy's matmul
+    may block it; measured: at most a few ulps)."""
+    from railcosim_fmus.track_ground import kernels
+    from railcosim_fmus.track_ground.compliance import assemble_compliance
+    from railcosim_fmus.track_ground.dynamics import _FUSED_JACOBIAN_CONTACTS
+
+    core = _core(ci_track, monkeypatch, "1")
+    track = core.setup().track
+    for k in range(1, 3):
+        for _ in _passes(core, k):
+            pass
+    state = core._run.state
+    step_jacobian, first_pass = kernels.compiled_modal_step_jacobian(), track._first_pass
+    rng = np.random.default_rng(contacts)
+    x = np.sort(rng.uniform(1.5, core.track_length() - 1.5, contacts))
+    force = rng.uniform(6e4, 1.1e5, contacts)
+    speed = np.full(contacts, SPEED)
+    force_rate = rng.uniform(-1e7, 1e7, contacts)
+    h, hp = H, state.previous_step
+    geo = track.geometry(x)
+    args = (*track._coefficients(h), state.q, state.modal_load, state.previous_load, geo.rows,
+            geo.rows_dx, track.rail.weight, track.rail.eigenvalues, force, h, hp,
+            *track.gains(h, hp))
+    q, g, rate, qdot, z_m, vz_m, dz_m, *modal = step_jacobian(*args)
+    parts = 2 if contacts <= _FUSED_JACOBIAN_CONTACTS else 1
+    got = first_pass(*args, geo.flex, geo.flex_da, geo.flex_db, speed, force_rate, parts)
+    for a, b in zip(got[:4], (q, g, rate, qdot), strict=True):
+        assert np.array_equal(a, b)
+    if parts == 2:
+        d_z, d_vz = assemble_compliance(tuple(modal), geo.flex, geo.flex_da, geo.flex_db,
+                                        speed, h, hp)
+        assert np.array_equal(got[5], np.vstack((d_z, d_vz)))
+    flex_rate = speed[:, None] * geo.flex_da + geo.flex_db * speed[None, :]
+    rail_z = z_m + geo.flex @ force
+    rail_vz = vz_m + geo.flex @ force_rate + flex_rate @ force + speed * dz_m
+    for a, b in ((got[4][:contacts], rail_z), (got[4][contacts:], rail_vz)):
+        assert np.max(np.abs(a - b)) <= 1e-15 * np.max(np.abs(b))

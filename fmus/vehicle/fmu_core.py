@@ -348,9 +348,9 @@ class VehicleFmuCore:
         self._values: list[float] | None = None
         """The outputs at the current time as floats: [q, q', force, compression, q'']."""
         self._setup: _StepSetup | None = None
+        """Prepared for the current parameters (None: to prepare; reset by every setter)."""
         self._lags: tuple[dict[str, float], list[float]] | None = None
         """The wheel lags behind wheel 1 and the parameter values they are for."""
-        """Prepared for the current parameters (None: to prepare; reset by every setter)."""
         self.whole_step = True
         """Step with the whole-step plan (False: the previous path, for comparisons)."""
         self._ndof_cache: int | None = None
