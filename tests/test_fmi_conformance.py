@@ -454,9 +454,14 @@ def _child(code: str, *args: object) -> list[str]:
     """Output lines of ``code`` run in a fresh Python that imports this module as ``t``.
 
     For what crashed a process with pythonfmu 0.7 (docs/hosts.md): a regression ends only the
-    child, and the assertions are made on what it printed.
+    child, and the assertions are made on what it printed. The child imports the
+    orchestrator's teardown workaround, as every railcosim host does (docs/hosts.md, "Teardown
+    of pythonfmu 0.7 FMUs"): without it, the child of the in-process build test aborted at
+    exit ("corrupted double-linked list") in 3 of 3 runs from some checkout paths (the
+    heap layout at exit depends on them), after printing correct results.
     """
     prelude = f"import sys\nsys.path.insert(0, {str(Path(__file__).parent)!r})\n" \
+              "import railcosim_orchestrator.teardown\n" \
               "import test_fmi_conformance as t\n"
     done = subprocess.run([sys.executable, "-c", prelude + code, *map(str, args)],
                           capture_output=True, text=True)
