@@ -73,6 +73,7 @@ from __future__ import annotations
 
 import math
 import operator
+import sys
 from collections.abc import Callable
 from enum import Enum
 from typing import Any
@@ -641,8 +642,22 @@ def fmi_callbacks(cls: type) -> type:
     process (docs/hosts.md, "Known pythonfmu 0.7 limitations").
     """
     given = cls.__dict__.get("do_step")
-    if (getattr(given, "__module__", None), getattr(given, "__qualname__", None)) != (
-            do_step.__module__, do_step.__qualname__):
+    module = getattr(given, "__module__", None) or ""
+    if (module, getattr(given, "__qualname__", None)) != (do_step.__module__,
+                                                           do_step.__qualname__):
+        other = module.rpartition(".")[0]
+        if other != ADAPTER_NAME and other.startswith("railcosim_fmus.fmi_adapter"):
+            # the script runs in the module of an FMU of the same kind built by another
+            # railcosim version: pythonfmu 0.7 executes it in the first one's module and then
+            # instantiates that module's class. Raising here would crash the process, and the
+            # module's class is the other version's code: it is replaced by one that refuses
+            # to be instantiated, saying why (a clean fmi2Instantiate failure; instances made
+            # before go on)
+            refusing = _refusing(cls, other)
+            module = sys.modules.get(cls.__module__)
+            if module is not None:
+                setattr(module, cls.__name__, refusing)
+            return refusing
         raise TypeError(f"{cls.__name__}: write 'do_step = adapter.do_step' in the class body")
     for name, function in {"do_step": do_step, **_INSTALLED}.items():
         setattr(cls, name, function)  # each instance announces itself first (_Announcing)
@@ -652,3 +667,20 @@ def fmi_callbacks(cls: type) -> type:
 _CALLBACK_NAMES = ("do_step", *_INSTALLED)
 """The FMI callbacks :func:`fmi_callbacks` installs (and :func:`attach` wraps per instance
 until the first call)."""
+
+
+def _refusing(cls: type, other: str) -> type:
+    """``cls`` with an ``__init__`` that refuses to instantiate it, saying why (on stderr: the
+    FMU has no logger yet), for :func:`fmi_callbacks` in another version's script module."""
+    message = (f"railcosim FMU {cls.__name__} (FMI adapter {ADAPTER_NAME}) cannot be "
+               f"instantiated: an FMU of the same kind built by another railcosim version "
+               f"(adapter {other}) is already loaded in this process, and pythonfmu 0.7 runs "
+               "both in that one's script module; load FMUs built by one railcosim version "
+               "per process (docs/hosts.md, 'Known pythonfmu 0.7 limitations')")
+
+    def __init__(self: Any, **kwargs: Any) -> None:
+        sys.stderr.write(message + "\n")
+        raise RuntimeError(message)
+
+    cls.__init__ = __init__  # type: ignore[misc]
+    return cls
