@@ -105,11 +105,19 @@ def _read(getters: list) -> list[float]:
     return values
 
 
-def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
-    """Seconds per part over ``steps`` steps from step k0."""
+def _set_pass(core, x0: list[float], k: int, p: int) -> None:
+    """The inputs of pass ``p`` of step ``k`` (the protocol of :func:`_block`): the wheels at
+    x0 + v h k (the first pass 2e-15 m off, as the master's extrapolation sends them), forces
+    varying from step to step and from pass to pass."""
     import math
 
-    n = len(x0)
+    for i in range(len(x0)):
+        core.set_input("x", i, x0[i] + SPEED * H * k + (2e-15 if p == 0 else 0.0))
+        core.set_input("force", i, 89.5e3 + 2e3 * math.sin(k / 9 + i) + 10.0 * p)
+
+
+def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
+    """Seconds per part over ``steps`` steps from step k0."""
     reads = core.bench_reads
     parts = dict.fromkeys(("pass 1 (new positions)", "pass 2 (exact positions)",
                            "pass 3 (same positions)", "Jacobian read", "probes read",
@@ -125,9 +133,7 @@ def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
             started = time.perf_counter()
             if p:
                 core.restore(saved)
-            for i in range(n):
-                core.set_input("x", i, x0[i] + SPEED * H * k + (2e-15 if p == 0 else 0.0))
-                core.set_input("force", i, 89.5e3 + 2e3 * math.sin(k / 9 + i) + 10.0 * p)
+            _set_pass(core, x0, k, p)
             assert core.do_step(t, H) is None
             _read(reads["rail"])
             parts[names[p]] += time.perf_counter() - started
@@ -148,18 +154,14 @@ def _block(core, x0: list[float], k0: int, steps: int) -> dict[str, float]:
 def _outputs(core, x0: list[float], steps: int) -> dict[str, list[list[float]]]:
     """Every value the protocol of :func:`_block` reads over ``steps`` steps: the rail
     outputs of each pass, the Jacobian after the first, the probes once a step."""
-    import math
-
-    n, t = len(x0), core._run.time
+    t = core._run.time
     rows: dict[str, list[list[float]]] = {"rail": [], "jacobian": [], "probes": []}
     for k in range(1, steps + 1):
         saved = core.snapshot()
         for p in range(3):
             if p:
                 core.restore(saved)
-            for i in range(n):
-                core.set_input("x", i, x0[i] + SPEED * H * k + (2e-15 if p == 0 else 0.0))
-                core.set_input("force", i, 89.5e3 + 2e3 * math.sin(k / 9 + i) + 10.0 * p)
+            _set_pass(core, x0, k, p)
             assert core.do_step(t, H) is None
             rows["rail"].append(_read(core.bench_reads["rail"]))
             if p == 0:
