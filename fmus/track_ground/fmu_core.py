@@ -50,8 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from railcosim_fmus.fmi_adapter import spec as _adapter_spec
-from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec
+from railcosim_fmus.fmi_adapter.spec import TIME_TOLERANCE, VariableSpec, grouped
 from scipy import interpolate
 
 from .dynamics import MovingLoadTrack, TrackOutputs, TrackState, reuse_default
@@ -515,26 +514,6 @@ class _Setup:
         return self._compliance
 
 
-_spec_grouped: Callable[[Callable[[], list[float]], int], Callable[[], float]] | None = \
-    getattr(_adapter_spec, "grouped", None)
-"""The FMI adapter's maker of grouped getters (issue 15), if this adapter has one."""
-
-
-def _grouped(source: Callable[[], list[float]], index: int) -> Callable[[], float]:
-    """The getter ``source()[index]``, carrying ``group_source`` and ``group_index`` (the
-    grouped getters of the FMI adapter glue: it calls ``source`` once per fmi2GetReal and
-    indexes it; ``fmi_adapter.spec.grouped`` where available)."""
-    if _spec_grouped is not None:
-        return _spec_grouped(source, index)
-
-    def get() -> float:
-        return source()[index]
-
-    get.group_source = source  # type: ignore[attr-defined]
-    get.group_index = index  # type: ignore[attr-defined]
-    return get
-
-
 def _kept(array: np.ndarray) -> np.ndarray:
     """``array`` if it is read-only (it cannot change), else a copy."""
     return array if not array.flags.writeable else array.copy()
@@ -930,7 +909,7 @@ class TrackFmuCore:
         for i in range(n):
             for k, (suffix, unit, text) in enumerate(per_contact):
                 add(VariableSpec(f"contact[{i + 1}].{suffix}", "output", "continuous", unit,
-                                 text.format(k=i + 1)), _grouped(contact_source, 4 * i + k),
+                                 text.format(k=i + 1)), grouped(contact_source, 4 * i + k),
                     None)
         jacobian_source = self.compliance_list  # one object: the glue reads it once per call
         for which, (output, unit) in enumerate((("rail_z", "m/N"), ("rail_vz", "m/(s.N)"))):
@@ -942,7 +921,7 @@ class TrackFmuCore:
                                      "over the last step (end-of-step forces, the state at "
                                      "its start and the positions fixed; compliance.py); 0 "
                                      "before the first step"),
-                        _grouped(jacobian_source, (which * n + i) * n + j), None)
+                        grouped(jacobian_source, (which * n + i) * n + j), None)
         probe_text = {
             "rail_at_sleeper": "rail (deflection, no irregularity) above sleeper probe_sleeper",
             "sleeper": "sleeper probe_sleeper",
@@ -963,5 +942,5 @@ class TrackFmuCore:
                 add(VariableSpec(f"probe.{group}.{suffix}", "output", "continuous", unit,
                                  f"Vertical {kind} of the {probe_text[group]}, downward "
                                  f"positive{note}"),
-                    _grouped(probe_source, 3 * g + j), None)
+                    grouped(probe_source, 3 * g + j), None)
         return table
